@@ -12,10 +12,26 @@ another layer at ``t1`` are masked out.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["GroundTruth"]
+if TYPE_CHECKING:
+    from tsmsim.render.planar import PlanarRenderer
+
+__all__ = [
+    "GroundTruth",
+    "compute_ground_truth",
+    "displacement_between",
+    "max_speed",
+    "velocity_at",
+    "visible_layer",
+]
+
+_FULL = 1.0 - 1e-6
+"""Coverage at or above which a layer fully covers a pixel."""
+_NONE = 1e-6
+"""Coverage below which a layer does not touch a pixel."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,3 +93,125 @@ class GroundTruth:
             return NotImplemented
         fields = ("times", "velocity", "velocity_mask", "intervals", "displacement", "displacement_mask")
         return all(np.array_equal(getattr(self, f), getattr(other, f)) for f in fields)
+
+
+def visible_layer(renderer: "PlanarRenderer", t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which layer each pixel shows at ``t``, and whether that is unambiguous.
+
+    Returns ``(layer, clear)``: ``layer`` (H, W) int is the index (into
+    ``scene.layers``) of the topmost layer that fully covers the pixel, -1 if
+    none; ``clear`` (H, W) bool is False where a layer above it touches the
+    pixel (an anti-aliased edge) or no layer covers it.
+    """
+    lowest, highest = renderer.coverage(t)
+    n, h, w = lowest.shape
+    layer = np.full((h, w), -1, np.int64)
+    for k in range(n):  # back to front: a later full layer wins
+        layer[lowest[k] >= _FULL] = k
+    touched_above = np.zeros((h, w), bool)
+    clear = layer >= 0
+    for k in range(n - 1, -1, -1):  # front to back
+        clear &= ~(touched_above & (layer == k))
+        touched_above |= highest[k] > _NONE
+    return layer, clear
+
+
+def _pixel_grid(shape: tuple[int, int]) -> np.ndarray:
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    return np.stack([xs, ys, np.ones_like(xs)], axis=-1)  # (H, W, 3) homogeneous pixel centres
+
+
+def _layer_velocity(motion, t: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity (px/s) and depth sign of image ``points`` (..., 3) on one layer."""
+    h_t = motion.homography(t)
+    m = motion.homography_derivative(t) @ np.linalg.inv(h_t)
+    q = points @ m.T  # d/dt of the homogeneous image point, with the point at scale 1
+    vel = q[..., :2] - points[..., :2] * q[..., 2:3]
+    z = points @ np.linalg.inv(h_t).T
+    return vel, z[..., 2] > 0
+
+
+def velocity_at(renderer: "PlanarRenderer", t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Instantaneous optical flow at ``t``: ``(velocity (H, W, 2) px/s, mask (H, W))``."""
+    layers = renderer.scene.layers
+    layer, clear = visible_layer(renderer, t)
+    pts = _pixel_grid(renderer.shape)
+    vel = np.zeros(pts.shape[:2] + (2,))
+    mask = np.zeros(pts.shape[:2], bool)
+    for k in np.unique(layer[clear]):
+        sel = clear & (layer == k)
+        v, front = _layer_velocity(layers[k].motion, t, pts[sel])
+        vel[sel] = v
+        mask[sel] = front
+    return vel.astype(np.float32), mask
+
+
+def displacement_between(renderer: "PlanarRenderer", t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement from ``t0`` to ``t1`` (px) of the point seen at each pixel at ``t0``.
+
+    Exact composition of the warps: ``proj(H(t1) H(t0)^-1 p) - p``. Valid
+    where the pixel shows one layer unambiguously at ``t0``, the point is in
+    front of the camera at both times, lands inside the frame at ``t1`` and
+    is still the visible, unambiguous layer at its new pixel there.
+    Returns ``(displacement (H, W, 2) float32, mask (H, W) bool)``.
+    """
+    layers = renderer.scene.layers
+    h, w = renderer.shape
+    layer0, clear0 = visible_layer(renderer, t0)
+    layer1, clear1 = visible_layer(renderer, t1) if t1 != t0 else (layer0, clear0)
+    pts = _pixel_grid((h, w))
+    disp = np.zeros((h, w, 2))
+    mask = np.zeros((h, w), bool)
+    for k in np.unique(layer0[clear0]):
+        sel = clear0 & (layer0 == k)
+        motion = layers[k].motion
+        h0 = motion.homography(t0)
+        q = pts[sel] @ (motion.homography(t1) @ np.linalg.inv(h0)).T
+        front = (q[:, 2] > 0) & ((pts[sel] @ np.linalg.inv(h0).T)[:, 2] > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            target = q[:, :2] / q[:, 2:3]
+        d = target - pts[sel][:, :2]
+        inside = front & (target[:, 0] > -0.5) & (target[:, 0] < w - 0.5) & (target[:, 1] > -0.5) & (target[:, 1] < h - 0.5)
+        ok = inside.copy()
+        tx = np.clip(np.rint(np.where(inside, target[:, 0], 0)), 0, w - 1).astype(np.int64)
+        ty = np.clip(np.rint(np.where(inside, target[:, 1], 0)), 0, h - 1).astype(np.int64)
+        ok &= (layer1[ty, tx] == k) & clear1[ty, tx]
+        disp[sel] = np.where(ok[:, None], d, 0.0)
+        mask[sel] = ok
+    return disp.astype(np.float32), mask
+
+
+def max_speed(renderer: "PlanarRenderer", t: float, samples: int = 9) -> float:
+    """Largest image speed (px/s) of any layer at ``t`` over a grid of image points.
+
+    For affine layers the speed is a convex function of the pixel, so its
+    maximum over the frame is at a corner, which the grid includes; for
+    planes seen in perspective the grid (``samples`` x ``samples``, corners
+    included) gives an estimate.
+    """
+    h, w = renderer.shape
+    xs, ys = np.meshgrid(np.linspace(0, w - 1, samples), np.linspace(0, h - 1, samples))
+    pts = np.stack([xs, ys, np.ones_like(xs)], axis=-1).reshape(-1, 3)
+    fastest = 0.0
+    for layer in renderer.scene.layers:
+        v, front = _layer_velocity(layer.motion, t, pts)
+        if front.any():
+            fastest = max(fastest, float(np.hypot(v[front, 0], v[front, 1]).max()))
+    return fastest
+
+
+def compute_ground_truth(renderer: "PlanarRenderer", times, intervals) -> GroundTruth:
+    """Velocity at each of ``times`` and displacement over each ``(t0, t1)`` of ``intervals``."""
+    times = np.asarray(times, np.float64).reshape(-1)
+    intervals = np.asarray(intervals, np.float64).reshape(-1, 2)
+    h, w = renderer.shape
+    vel = np.empty((times.size, h, w, 2), np.float32)
+    vmask = np.empty((times.size, h, w), bool)
+    for i, t in enumerate(times):
+        vel[i], vmask[i] = velocity_at(renderer, float(t))
+    disp = np.empty((intervals.shape[0], h, w, 2), np.float32)
+    dmask = np.empty((intervals.shape[0], h, w), bool)
+    for i, (t0, t1) in enumerate(intervals):
+        disp[i], dmask[i] = displacement_between(renderer, float(t0), float(t1))
+    return GroundTruth(times, vel, vmask, intervals, disp, dmask)

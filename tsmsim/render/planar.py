@@ -1,0 +1,187 @@
+"""Render planar layers at any float time by inverse warping (numba).
+
+Each image pixel centre ``p`` is mapped to texture coordinates
+``H(t)^-1 p`` and the texture is sampled bilinearly; layers are composited
+back to front with their alpha. With ``supersampling = s`` every pixel is the
+mean of an ``s x s`` grid of samples, against aliasing.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from tsmsim.scene.scene import BORDER_MODES, Scene
+
+__all__ = ["PlanarRenderer", "render"]
+
+_BORDER_CODES = {name: code for code, name in enumerate(BORDER_MODES)}
+_TRANSPARENT, _REFLECT, _REPEAT, _CLAMP = (_BORDER_CODES[m] for m in ("transparent", "reflect", "repeat", "clamp"))
+
+
+@numba.njit(cache=True, inline="always")
+def _fold(i, n, border):
+    """Map an integer texel index into [0, n) by the border rule; -1 if transparent and outside."""
+    if 0 <= i < n:
+        return i
+    if border == _TRANSPARENT:
+        return -1
+    if border == _CLAMP:
+        return 0 if i < 0 else n - 1
+    if border == _REPEAT:
+        return i % n
+    period = 2 * n  # reflect: ... 1 0 | 0 1 ... n-1 | n-1 n-2 ...
+    k = i % period
+    return k if k < n else period - 1 - k
+
+
+@numba.njit(cache=True, inline="always")
+def _sample(tex, alpha, has_alpha, u, v, border):
+    """Bilinear (intensity * alpha, alpha) at texture point (u, v)."""
+    h, w = tex.shape
+    fu, fv = np.floor(u), np.floor(v)
+    iu, iv = int(fu), int(fv)
+    au, av = u - fu, v - fv
+    if 0 <= iu < w - 1 and 0 <= iv < h - 1:  # fast path: all four texels inside
+        if not has_alpha:
+            top = tex[iv, iu] + au * (tex[iv, iu + 1] - tex[iv, iu])
+            bottom = tex[iv + 1, iu] + au * (tex[iv + 1, iu + 1] - tex[iv + 1, iu])
+            return top + av * (bottom - top), 1.0
+        w00, w01 = (1.0 - av) * (1.0 - au), (1.0 - av) * au
+        w10, w11 = av * (1.0 - au), av * au
+        a00, a01 = alpha[iv, iu], alpha[iv, iu + 1]
+        a10, a11 = alpha[iv + 1, iu], alpha[iv + 1, iu + 1]
+        col = (w00 * a00 * tex[iv, iu] + w01 * a01 * tex[iv, iu + 1]
+               + w10 * a10 * tex[iv + 1, iu] + w11 * a11 * tex[iv + 1, iu + 1])
+        return col, w00 * a00 + w01 * a01 + w10 * a10 + w11 * a11
+    col = 0.0
+    cov = 0.0
+    for dv in range(2):
+        yy = _fold(iv + dv, h, border)
+        wv = av if dv else 1.0 - av
+        if yy < 0:
+            continue
+        for du in range(2):
+            xx = _fold(iu + du, w, border)
+            if xx < 0:
+                continue
+            wgt = wv * (au if du else 1.0 - au)
+            a = alpha[yy, xx] if has_alpha else 1.0
+            col += wgt * a * tex[yy, xx]
+            cov += wgt * a
+    return col, cov
+
+
+@numba.njit(cache=True, parallel=True)
+def _composite(out, tex, alpha, has_alpha, hinv, border, ss):
+    """Composite one layer over ``out`` (H*ss, W*ss), each output sample independent."""
+    hh, ww = out.shape
+    step = 1.0 / ss
+    off = 0.5 * step - 0.5
+    for j in numba.prange(hh):
+        y = j * step + off
+        bx = hinv[0, 1] * y + hinv[0, 2]
+        by = hinv[1, 1] * y + hinv[1, 2]
+        bz = hinv[2, 1] * y + hinv[2, 2]
+        for i in range(ww):
+            x = i * step + off
+            z = hinv[2, 0] * x + bz
+            if z <= 0.0:  # the plane is behind the camera here
+                continue
+            u = (hinv[0, 0] * x + bx) / z
+            v = (hinv[1, 0] * x + by) / z
+            col, cov = _sample(tex, alpha, has_alpha, u, v, border)
+            if cov >= 1.0:
+                out[j, i] = col
+            elif cov > 0.0:
+                out[j, i] = col + (1.0 - cov) * out[j, i]
+
+
+@numba.njit(cache=True, parallel=True)
+def _coverage_range(lo, hi, cover, hinv, border, ss):
+    """Min and max over each pixel's ``ss x ss`` samples of a layer's bilinear alpha."""
+    hh, ww = lo.shape
+    step = 1.0 / ss
+    off = 0.5 * step - 0.5
+    for j in numba.prange(hh):
+        for i in range(ww):
+            a_min, a_max = 1.0, 0.0
+            for sj in range(ss):
+                y = j + sj * step + off
+                for si in range(ss):
+                    x = i + si * step + off
+                    z = hinv[2, 0] * x + hinv[2, 1] * y + hinv[2, 2]
+                    a = 0.0
+                    if z > 0.0:
+                        u = (hinv[0, 0] * x + hinv[0, 1] * y + hinv[0, 2]) / z
+                        v = (hinv[1, 0] * x + hinv[1, 1] * y + hinv[1, 2]) / z
+                        a, _ = _sample(cover, cover, False, u, v, border)
+                    a_min = min(a_min, a)
+                    a_max = max(a_max, a)
+            lo[j, i] = a_min
+            hi[j, i] = a_max
+
+
+class PlanarRenderer:
+    """Renders a :class:`~tsmsim.scene.scene.Scene` of planar layers.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene; its textures are prepared once here.
+    supersampling : int
+        Samples per pixel along each axis (1 = one bilinear sample at the centre).
+    """
+
+    def __init__(self, scene: Scene, supersampling: int = 1):
+        if int(supersampling) != supersampling or supersampling < 1:
+            raise ValueError(f"supersampling must be a positive integer, got {supersampling!r}")
+        self.scene = scene
+        self.supersampling = int(supersampling)
+        self._layers = []
+        for layer in scene.layers:
+            tex = layer.texture
+            alpha = tex.alpha if tex.alpha is not None else np.ones((1, 1), np.float32)
+            # For coverage, a layer without alpha is a solid block of ones of the texture's size.
+            cover = tex.alpha if tex.alpha is not None else np.ones(tex.shape, np.float32)
+            self._layers.append((layer, tex.intensity, alpha, tex.alpha is not None, cover))
+        ss = self.supersampling
+        h, w = scene.shape
+        self._buffer = np.zeros((h * ss, w * ss), np.float32)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.scene.shape
+
+    def render(self, t: float) -> np.ndarray:
+        """Linear intensity image ``(H, W)`` float32 at time ``t`` (s)."""
+        buf = self._buffer
+        buf.fill(0.0)
+        for layer, intensity, alpha, has_alpha, _ in self._layers:
+            hinv = np.linalg.inv(layer.motion.homography(float(t)))
+            _composite(buf, intensity, alpha, has_alpha, hinv, _BORDER_CODES[layer.border], self.supersampling)
+        ss = self.supersampling
+        if ss == 1:
+            return buf.copy()
+        h, w = self.shape
+        return buf.reshape(h, ss, w, ss).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
+
+    def coverage(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Least and greatest alpha of each layer over each pixel's samples.
+
+        Returns ``(lowest, highest)``, each ``(n_layers, H, W)`` float32 in
+        [0, 1]: a layer covers a pixel fully where ``lowest == 1`` and does
+        not touch it where ``highest == 0``; anything else is an anti-aliased edge.
+        """
+        h, w = self.shape
+        lowest = np.empty((len(self._layers), h, w), np.float32)
+        highest = np.empty_like(lowest)
+        for k, (layer, _, _, _, cover) in enumerate(self._layers):
+            hinv = np.linalg.inv(layer.motion.homography(float(t)))
+            _coverage_range(lowest[k], highest[k], cover, hinv, _BORDER_CODES[layer.border], self.supersampling)
+        return lowest, highest
+
+
+def render(scene: Scene, t: float, supersampling: int = 1) -> np.ndarray:
+    """Render ``scene`` at time ``t`` (s): linear intensity ``(H, W)`` float32."""
+    return PlanarRenderer(scene, supersampling).render(t)
