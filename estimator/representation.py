@@ -1,10 +1,16 @@
-"""Event representations: time surfaces.
+"""Event representations: time surfaces and the image of warped events.
 
 A time surface of polarity ``p`` at reference time ``t_ref`` holds, at each
 pixel, the latest timestamp of a ``p`` event in ``(t_ref - tau, t_ref]``,
 relative to ``t_ref`` (so values lie in ``(-tau, 0]``). Pixels without such an
 event are undefined: NaN in :attr:`TimeSurfaces.values`, False in
 :attr:`TimeSurfaces.defined`, never zero.
+
+The image of warped events moves each event of a time window along a flow
+to a reference time, ``x' = x - (t - t_ref) / dt * u`` with ``u`` in pixels
+per ``dt``, and accumulates the events there by bilinear voting, optionally
+blurred by a Gaussian. :func:`vote_kernel` and :func:`blur_kernel` are the
+single place that warps and blurs; the variance loss builds on them.
 """
 
 from __future__ import annotations
@@ -15,10 +21,17 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
-__all__ = ["POLARITIES", "EventArrays", "TimeSurfaces", "as_event_arrays", "time_surfaces"]
+__all__ = [
+    "BLUR_TRUNCATE", "POLARITIES", "EventArrays", "TimeSurfaces", "as_event_arrays", "as_flow",
+    "blur_kernel", "event_flows", "gaussian_weights", "image_of_warped_events", "select_window", "time_surfaces",
+    "vote_kernel",
+]
 
 POLARITIES = (1, -1)
 """Polarity of each channel of a :class:`TimeSurfaces`: channel 0 is +1, channel 1 is -1."""
+
+BLUR_TRUNCATE = 4.0
+"""The Gaussian blur of an image of warped events is cut off at this many sigmas."""
 
 
 class EventArrays(NamedTuple):
@@ -138,3 +151,162 @@ def _latest_kernel(x, y, t, p, t_ref, tau, values):
         old = values[c, yk, xk]
         if not (old >= rel):  # also true when old is NaN
             values[c, yk, xk] = rel
+
+
+def as_flow(flow: Any, shape: tuple[int, int]) -> np.ndarray:
+    """Validate a flow in pixels per ``dt``: one flow ``(2,)`` or a per-pixel field ``(H, W, 2)``.
+
+    Parameters
+    ----------
+    flow : array_like, (2,) or (H, W, 2)
+        ``[..., 0]`` is the x component. Values must be finite.
+    shape : (H, W)
+        Image size the per-pixel field must match.
+
+    Returns
+    -------
+    np.ndarray
+        The flow as a float64 C-contiguous array of the same shape.
+    """
+    h, w = _check_shape(shape)
+    arr = np.ascontiguousarray(flow, dtype=np.float64)
+    if arr.shape not in ((2,), (h, w, 2)):
+        raise ValueError(f"flow must have shape (2,) or {(h, w, 2)} (px per dt, [..., 0] = x), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"flow must be finite, got {np.count_nonzero(~np.isfinite(arr))} non-finite values")
+    return arr
+
+
+def select_window(events: Any, shape: tuple[int, int], t_start: float, t_end: float) -> EventArrays:
+    """Events with ``t_start < t <= t_end`` inside a ``shape`` (H, W) image, in their input order."""
+    h, w = _check_shape(shape)
+    if not (np.isfinite(t_start) and np.isfinite(t_end) and t_start <= t_end):
+        raise ValueError(f"need finite t_start <= t_end in seconds, got t_start={t_start!r}, t_end={t_end!r}")
+    ev = as_event_arrays(events)
+    keep = (ev.t > t_start) & (ev.t <= t_end) & (ev.x >= 0) & (ev.x < w) & (ev.y >= 0) & (ev.y < h)
+    return EventArrays(*(np.ascontiguousarray(a[keep]) for a in ev))
+
+
+def gaussian_weights(sigma: float) -> np.ndarray:
+    """Normalised 1-D Gaussian taps of standard deviation ``sigma`` px, cut at :data:`BLUR_TRUNCATE` sigmas.
+
+    ``sigma = 0`` gives the single tap ``[1.0]`` (no blur). The taps are
+    symmetric, so the zero-padded blur they define is a symmetric linear map.
+    """
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise ValueError(f"sigma must be a finite blur width >= 0 in pixels, got {sigma!r}")
+    radius = int(np.ceil(BLUR_TRUNCATE * sigma))
+    if radius == 0:
+        return np.ones(1)
+    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
+    taps = np.exp(-0.5 * (offsets / sigma) ** 2)
+    return taps / taps.sum()
+
+
+def image_of_warped_events(
+    events: Any, shape: tuple[int, int], t_ref: float, dt: float, flow: Any,
+    t_start: float, t_end: float, sigma: float = 0.0,
+) -> np.ndarray:
+    """Image of the events of ``(t_start, t_end]`` warped to ``t_ref`` along ``flow``.
+
+    Each event moves to ``x' = x - (t - t_ref) / dt * u`` and splits its unit
+    vote bilinearly among the four pixels around ``x'``; votes that land
+    outside the image are lost. The image is then blurred by a Gaussian of
+    ``sigma`` px with zero padding (mass blurred past the border is lost too).
+
+    Parameters
+    ----------
+    events : object with ``x, y, t, p`` or tuple
+        Events in any order; see :func:`as_event_arrays`. Polarity is ignored.
+    shape : (H, W)
+        Image size; events outside it are ignored.
+    t_ref : float
+        Time the events are warped to, seconds.
+    dt : float
+        Time unit of the flow, seconds, ``> 0``.
+    flow : (2,) or (H, W, 2) array_like
+        Flow in px per ``dt``: one for all events, or a field looked up at each
+        event's own pixel ``[y, x]``.
+    t_start, t_end : float
+        Window in seconds: events with ``t_start < t <= t_end`` count.
+    sigma : float
+        Gaussian blur in pixels, ``>= 0``; 0 means none.
+
+    Returns
+    -------
+    (H, W) float64
+        Vote counts (each event carries total weight 1).
+    """
+    h, w = _check_shape(shape)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if not np.isfinite(t_ref):
+        raise ValueError(f"t_ref must be a finite time in seconds, got {t_ref!r}")
+    taps = gaussian_weights(sigma)
+    u = as_flow(flow, (h, w))
+    ev = select_window(events, (h, w), t_start, t_end)
+    flow_x, flow_y = event_flows(u, ev)
+    image = np.zeros((h, w))
+    vote_kernel(ev.x, ev.y, ev.t, float(t_ref), float(dt), flow_x, flow_y, image)
+    if taps.size == 1:
+        return image
+    blurred = np.empty_like(image)
+    blur_kernel(image, taps, np.empty_like(image), blurred)
+    return blurred
+
+
+def event_flows(flow: np.ndarray, ev: EventArrays) -> tuple[np.ndarray, np.ndarray]:
+    """Flow components seen by each event: length-1 arrays for one flow, per event for a field."""
+    if flow.ndim == 1:
+        return flow[:1].copy(), flow[1:].copy()
+    return np.ascontiguousarray(flow[ev.y, ev.x, 0]), np.ascontiguousarray(flow[ev.y, ev.x, 1])
+
+
+@numba.njit(cache=True, nogil=True)
+def vote_kernel(x, y, t, t_ref, dt, flow_x, flow_y, image):
+    """Add the bilinear votes of events warped to ``t_ref`` to ``image`` (H, W).
+
+    ``flow_x, flow_y`` have length 1 (one flow) or one entry per event.
+    """
+    h, w = image.shape
+    per_event = flow_x.shape[0] > 1
+    for k in range(t.shape[0]):
+        j = k if per_event else 0
+        scale = (t[k] - t_ref) / dt
+        xs = x[k] - scale * flow_x[j]
+        ys = y[k] - scale * flow_y[j]
+        if not (-1.0 < xs < w and -1.0 < ys < h):
+            continue
+        i0 = int(np.floor(xs))
+        j0 = int(np.floor(ys))
+        fx = xs - i0
+        fy = ys - j0
+        if j0 >= 0:
+            if i0 >= 0:
+                image[j0, i0] += (1.0 - fx) * (1.0 - fy)
+            if i0 + 1 < w:
+                image[j0, i0 + 1] += fx * (1.0 - fy)
+        if j0 + 1 < h:
+            if i0 >= 0:
+                image[j0 + 1, i0] += (1.0 - fx) * fy
+            if i0 + 1 < w:
+                image[j0 + 1, i0 + 1] += fx * fy
+
+
+@numba.njit(cache=True, nogil=True)
+def blur_kernel(image, taps, scratch, out):
+    """Separable blur of ``image`` (H, W) with symmetric ``taps``, zero padding, into ``out``."""
+    h, w = image.shape
+    radius = taps.shape[0] // 2
+    for j in range(h):
+        for i in range(w):
+            acc = 0.0
+            for d in range(max(-radius, -i), min(radius, w - 1 - i) + 1):
+                acc += taps[d + radius] * image[j, i + d]
+            scratch[j, i] = acc
+    for j in range(h):
+        for i in range(w):
+            acc = 0.0
+            for d in range(max(-radius, -j), min(radius, h - 1 - j) + 1):
+                acc += taps[d + radius] * scratch[j + d, i]
+            out[j, i] = acc

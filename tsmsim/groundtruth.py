@@ -23,6 +23,7 @@ __all__ = [
     "GroundTruth",
     "compute_ground_truth",
     "displacement_between",
+    "layer_displacement",
     "max_speed",
     "velocity_at",
     "visible_layer",
@@ -165,21 +166,29 @@ def displacement_between(renderer: "PlanarRenderer", t0: float, t1: float) -> tu
     mask = np.zeros((h, w), bool)
     for k in np.unique(layer0[clear0]):
         sel = clear0 & (layer0 == k)
-        motion = layers[k].motion
-        h0 = motion.homography(t0)
-        q = pts[sel] @ (motion.homography(t1) @ np.linalg.inv(h0)).T
-        front = (q[:, 2] > 0) & ((pts[sel] @ np.linalg.inv(h0).T)[:, 2] > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            target = q[:, :2] / q[:, 2:3]
-        d = target - pts[sel][:, :2]
-        inside = front & (target[:, 0] > -0.5) & (target[:, 0] < w - 0.5) & (target[:, 1] > -0.5) & (target[:, 1] < h - 0.5)
-        ok = inside.copy()
-        tx = np.clip(np.rint(np.where(inside, target[:, 0], 0)), 0, w - 1).astype(np.int64)
-        ty = np.clip(np.rint(np.where(inside, target[:, 1], 0)), 0, h - 1).astype(np.int64)
+        d, front = layer_displacement(layers[k].motion, t0, t1, pts[sel])
+        target = pts[sel][:, :2] + d
+        ok = front & (target[:, 0] > -0.5) & (target[:, 0] < w - 0.5) & (target[:, 1] > -0.5) & (target[:, 1] < h - 0.5)
+        tx = np.clip(np.rint(np.where(ok, target[:, 0], 0)), 0, w - 1).astype(np.int64)
+        ty = np.clip(np.rint(np.where(ok, target[:, 1], 0)), 0, h - 1).astype(np.int64)
         ok &= (layer1[ty, tx] == k) & clear1[ty, tx]
         disp[sel] = np.where(ok[:, None], d, 0.0)
         mask[sel] = ok
     return disp.astype(np.float32), mask
+
+
+def layer_displacement(motion, t0: float, t1: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (px) from ``t0`` to ``t1`` of image ``points`` (..., 3) on one layer.
+
+    Returns ``(displacement (..., 2), front (...))``; ``front`` is False where
+    the point is behind the camera at either time (displacement then 0).
+    """
+    inv0 = np.linalg.inv(motion.homography(t0))
+    q = points @ (motion.homography(t1) @ inv0).T
+    front = (q[..., 2] > 0) & ((points @ inv0.T)[..., 2] > 0)
+    safe = np.where(front, q[..., 2], 1.0)[..., None]
+    d = np.where(front[..., None], q[..., :2] / safe - points[..., :2], 0.0)
+    return d, front
 
 
 def max_speed(renderer: "PlanarRenderer", t: float, samples: int = 9) -> float:

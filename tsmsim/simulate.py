@@ -1,8 +1,8 @@
 """Scene -> events: render at adaptively chosen times and run the pixel model.
 
 The loop renders the scene at ``t``, asks the motion model for the largest
-image speed, picks the next render time so that no pixel moves more than
-``lambda`` px (and, optionally, no pixel's log intensity changes by more than
+image speed (at both ends of the proposed step), picks the next render time
+so that no pixel moves more than ``lambda`` px (and, optionally, no pixel's log intensity changes by more than
 ``max_log_change``), renders again and lets the pixel model turn the pair of
 samples into events. :func:`simulate_chunks` yields the events in time-ordered
 chunks (bounded memory, for streaming to disk); :func:`simulate` collects them.
@@ -19,7 +19,14 @@ from tsmsim.events import Events
 from tsmsim.groundtruth import GroundTruth, compute_ground_truth, max_speed
 from tsmsim.render.planar import PlanarRenderer
 from tsmsim.scene.scene import Scene
-from tsmsim.sensor import PixelModel, SamplingConfig, SensorConfig, log_intensity, max_log_rate, next_sample_time
+from tsmsim.sensor import (
+    PixelModel,
+    SamplingConfig,
+    SensorConfig,
+    log_intensity,
+    max_log_rate,
+    next_sample_time_checked,
+)
 
 __all__ = ["SimulationResult", "default_ground_truth_times", "simulate", "simulate_chunks"]
 
@@ -93,7 +100,7 @@ def simulate_chunks(
     log_prev = log_intensity(image, sensor.log_eps) if use_brightness else None
     log_rate, pending, n_pending = 0.0, [], 0
     while t < t1:
-        t_next = next_sample_time(t, t1, max_speed(renderer, t), log_rate, sampling)
+        t_next = next_sample_time_checked(t, t1, lambda when: max_speed(renderer, when), sampling, log_rate)
         image = renderer.render(t_next)
         chunk = model.step(image, t_next)
         if use_brightness:

@@ -1,1 +1,375 @@
-"""tsmsim.io."""
+"""Event files: HDF5 (DSEC layout), ``.npz`` and plain text, read and written exactly.
+
+The format follows the file's suffix:
+
+=============  ===============================================================
+``.h5/.hdf5``  DSEC's ``events.h5`` layout plus exact float64 times, ground
+               truth, the scene's TOML and metadata (:mod:`tsmsim.io.hdf5`)
+``.npz``       the same content as plain numpy arrays (:mod:`tsmsim.io.npz`)
+``.txt``       events only, one ``t x y p`` line each (:mod:`tsmsim.io.text`)
+=============  ===============================================================
+
+Every round trip is exact, bit for bit. Files are written under a temporary
+name and renamed into place only when complete: a reader never sees a
+half-written file, and a failed write leaves whatever the path held before.
+:class:`EventFileWriter` streams events in time-ordered chunks with bounded
+memory; :func:`write_events` writes a whole :class:`~tsmsim.events.Events`
+at once through it.
+
+Examples
+--------
+>>> with EventFileWriter("run.h5", width=346, height=260) as writer:  # doctest: +SKIP
+...     for chunk in simulate_in_chunks():
+...         writer.append(chunk)
+...     writer.write_ground_truth(ground_truth)
+>>> events = read_events("run.h5")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+from types import ModuleType, TracebackType
+
+import numpy as np
+
+from tsmsim.events import COORD_DTYPE, Events
+from tsmsim.groundtruth import GroundTruth
+from tsmsim.io import hdf5, npz, text
+from tsmsim.io._atomic import AtomicTarget
+
+__all__ = [
+    "FORMATS", "EventFileWriter", "read_events", "read_ground_truth", "read_metadata",
+    "read_scene_toml", "write_events",
+]
+
+FORMATS: dict[str, ModuleType] = {".h5": hdf5, ".hdf5": hdf5, ".npz": npz, ".txt": text}
+"""File suffix -> format module."""
+
+_MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
+
+
+def _format_of(path: str | os.PathLike) -> ModuleType:
+    suffix = Path(path).suffix.lower()
+    try:
+        return FORMATS[suffix]
+    except KeyError:
+        raise ValueError(
+            f"unknown event file suffix {suffix!r} in {os.fspath(path)!r}; known suffixes: {', '.join(FORMATS)}"
+        ) from None
+
+
+def _events_only_error(path: Path, what: str) -> ValueError:
+    return ValueError(f"{path}: text event files hold events only, not {what}; use .h5 or .npz to store it")
+
+
+def _checked_scene_toml(scene_toml: str | None) -> str | None:
+    if scene_toml is None:
+        return None
+    if not isinstance(scene_toml, str):
+        raise TypeError(f"scene_toml must be a str (the TOML text), got {type(scene_toml).__name__}")
+    if "\x00" in scene_toml:
+        raise ValueError(f"scene_toml must not contain NUL characters (not valid TOML), found at {scene_toml.index(chr(0))}")
+    return scene_toml
+
+
+def _metadata_json(metadata: dict | None) -> str | None:
+    """JSON text of ``metadata``; raise unless it reads back as the same dict."""
+    if metadata is None:
+        return None
+    if not isinstance(metadata, dict):
+        raise TypeError(f"metadata must be a dict, got {type(metadata).__name__}")
+    try:
+        encoded = json.dumps(metadata, allow_nan=False)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"metadata must be JSON-serialisable (no NaN or infinity): {err}") from None
+    if json.loads(encoded) != metadata:
+        raise ValueError(
+            "metadata must survive a JSON round trip unchanged (string keys; lists, not tuples), "
+            f"got {metadata!r}"
+        )
+    return encoded
+
+
+class EventFileWriter:
+    """Write events chunk by chunk into one file, atomically.
+
+    The format follows the suffix of ``path`` (see :data:`FORMATS`). Data go
+    to a temporary file beside ``path``; :meth:`close` completes it and
+    renames it to ``path``, replacing any file there in one step. Used as a
+    context manager, an exception inside the ``with`` block deletes the
+    temporary file and leaves ``path`` untouched. Memory stays bounded: the
+    HDF5 writer keeps one buffer of :data:`tsmsim.io.hdf5.EVENT_CHUNK`
+    events, the npz writer spools events to anonymous temporary files, the
+    text writer writes lines as they come.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file, ``.h5``, ``.hdf5``, ``.npz`` or ``.txt``.
+    width, height : int
+        Sensor size in pixels, 1 to 65536 each.
+    scene_toml : str, optional
+        The scene's TOML text, stored so the file says what made it.
+    metadata : dict, optional
+        JSON-serialisable facts about the run (seed, thresholds, ...).
+
+    Raises
+    ------
+    ValueError
+        Unknown suffix, bad sensor size, metadata that JSON does not
+        round-trip, or a scene/metadata for a ``.txt`` file.
+    """
+
+    def __init__(self, path: str | os.PathLike, width: int, height: int,
+                 scene_toml: str | None = None, metadata: dict | None = None) -> None:
+        self._format = _format_of(path)
+        for name, side in (("width", width), ("height", height)):
+            if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= _MAX_SENSOR_SIDE:
+                raise ValueError(f"{name} must be an integer in 1..{_MAX_SENSOR_SIDE}, got {side!r}")
+        self.width, self.height = int(width), int(height)
+        scene_toml = _checked_scene_toml(scene_toml)
+        metadata_json = _metadata_json(metadata)
+        if self._format.EVENTS_ONLY and scene_toml is not None:
+            raise _events_only_error(Path(path), "a scene")
+        if self._format.EVENTS_ONLY and metadata:
+            raise _events_only_error(Path(path), "metadata")
+        self._target = AtomicTarget(path)
+        try:
+            self._sink = self._format.Sink(self._target.temp, self.width, self.height, scene_toml, metadata_json)
+        except BaseException:
+            self._target.discard()
+            raise
+        self._last_t = -math.inf
+        self._n_events = 0
+        self._has_ground_truth = False
+        self._open = True
+
+    @property
+    def path(self) -> Path:
+        """The final path the file is renamed to on :meth:`close`."""
+        return self._target.final
+
+    @property
+    def n_events(self) -> int:
+        """Events appended so far."""
+        return self._n_events
+
+    def _require_open(self) -> None:
+        if not self._open:
+            raise ValueError(f"the writer for {self.path} is already closed")
+
+    def append(self, events: Events) -> None:
+        """Append a chunk of events, later than (or at the time of) the last one.
+
+        Parameters
+        ----------
+        events : Events
+            A chunk for this writer's sensor, sorted by time, with
+            ``events.t[0]`` not earlier than the last event appended.
+
+        Raises
+        ------
+        ValueError
+            A different sensor size, coordinates outside the sensor, bad
+            polarity, unsorted or non-finite times, or a chunk that starts
+            before the last event already appended.
+        """
+        self._require_open()
+        if not isinstance(events, Events):
+            raise TypeError(f"append takes an Events, got {type(events).__name__}")
+        if events.shape != (self.height, self.width):
+            raise ValueError(
+                f"chunk is for a {events.width}x{events.height} sensor, the writer for {self.path} "
+                f"is for {self.width}x{self.height}"
+            )
+        try:
+            events.validate()
+        except ValueError as err:
+            raise ValueError(f"cannot append to {self.path}: {err}") from None
+        if len(events) == 0:
+            return
+        if events.t[0] < self._last_t:
+            raise ValueError(
+                f"chunks must come in time order: this chunk starts at t={events.t[0]!r} s, "
+                f"before the last event already appended to {self.path} at t={self._last_t!r} s"
+            )
+        self._sink.append(events)
+        self._last_t = float(events.t[-1])
+        self._n_events += len(events)
+
+    def write_ground_truth(self, ground_truth: GroundTruth) -> None:
+        """Store the ground truth of the sequence (once; any time before :meth:`close`).
+
+        Raises
+        ------
+        ValueError
+            A ``.txt`` file, a second call, or a ground truth whose images are
+            not ``height`` x ``width``.
+        """
+        self._require_open()
+        if not isinstance(ground_truth, GroundTruth):
+            raise TypeError(f"write_ground_truth takes a GroundTruth, got {type(ground_truth).__name__}")
+        if self._format.EVENTS_ONLY:
+            raise _events_only_error(self.path, "ground truth")
+        if self._has_ground_truth:
+            raise ValueError(f"ground truth was already written to {self.path}")
+        for name in ("velocity", "displacement"):
+            image_shape = getattr(ground_truth, name).shape[1:3]
+            if image_shape != (self.height, self.width):
+                raise ValueError(
+                    f"ground truth {name} images are {image_shape} (H, W), the sensor of {self.path} "
+                    f"is {(self.height, self.width)}"
+                )
+        self._sink.write_ground_truth(ground_truth)
+        self._has_ground_truth = True
+
+    def close(self) -> Path:
+        """Complete the file and rename it to :attr:`path`; return that path.
+
+        If completing fails, the temporary file is deleted and the error raised.
+        """
+        self._require_open()
+        self._open = False
+        try:
+            self._sink.finish()
+            return self._target.commit()
+        except BaseException:
+            self._sink.abort()
+            self._target.discard()
+            raise
+
+    def abort(self) -> None:
+        """Give up: delete the temporary file, leave :attr:`path` untouched."""
+        self._require_open()
+        self._open = False
+        try:
+            self._sink.abort()
+        finally:
+            self._target.discard()
+
+    def __enter__(self) -> "EventFileWriter":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        if not self._open:
+            return
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTruth | None = None,
+                 scene_toml: str | None = None, metadata: dict | None = None) -> Path:
+    """Write events (and optionally ground truth, scene and metadata) to one file, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; the suffix picks the format (``.h5``, ``.hdf5``,
+        ``.npz``, ``.txt``). ``.txt`` holds events only.
+    events : Events
+        The events, sorted by time.
+    ground_truth : GroundTruth, optional
+        Flow of the sequence, images of the sensor's size.
+    scene_toml : str, optional
+        The scene's TOML text.
+    metadata : dict, optional
+        JSON-serialisable facts about the run.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    ValueError
+        Unknown suffix, ground truth/scene/metadata for ``.txt``, or invalid
+        events (see :meth:`EventFileWriter.append`).
+    """
+    if not isinstance(events, Events):
+        raise TypeError(f"events must be an Events, got {type(events).__name__}")
+    if ground_truth is not None and _format_of(path).EVENTS_ONLY:
+        raise _events_only_error(Path(path), "ground truth")
+    with EventFileWriter(path, events.width, events.height, scene_toml, metadata) as writer:
+        writer.append(events)
+        if ground_truth is not None:
+            writer.write_ground_truth(ground_truth)
+    return writer.path
+
+
+def _check_range(path: Path, name: str, values: np.ndarray, low: int, high: int) -> None:
+    if values.size and (values.min() < low or values.max() > high):
+        bad = values[(values < low) | (values > high)][0]
+        raise ValueError(f"{path}: event {name} must lie in {low}..{high}, got {bad}")
+
+
+def read_events(path: str | os.PathLike) -> Events:
+    """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file.
+
+    HDF5 files are read in the DSEC layout: times from ``events/t_seconds``
+    when present (tsmsim files), else ``(events/t + t_offset) / 1e6``; a file
+    without ``width``/``height`` attributes is taken to be DSEC's 640x480.
+
+    Returns
+    -------
+    Events
+        Validated: coordinates on the sensor, polarity +1/-1, sorted times.
+
+    Raises
+    ------
+    ValueError
+        Unknown suffix, or a file of the wrong layout (names the file and
+        the missing key or bad value).
+    """
+    path = Path(path)
+    x, y, t, p, width, height = _format_of(path).read_event_arrays(path)
+    _check_range(path, "x", x, 0, width - 1)
+    _check_range(path, "y", y, 0, height - 1)
+    if p.size and not np.all((p == 1) | (p == -1)):
+        raise ValueError(f"{path}: event polarity must be +1 or -1, got {p[(p != 1) & (p != -1)][0]}")
+    events = Events(x, y, t, p, width, height)
+    try:
+        events.validate()
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
+    return events
+
+
+def read_ground_truth(path: str | os.PathLike) -> GroundTruth | None:
+    """The ground truth stored in a file, or None (always None for ``.txt``)."""
+    path = Path(path)
+    arrays = _format_of(path).read_ground_truth_arrays(path)
+    if arrays is None:
+        return None
+    try:
+        return GroundTruth(**{field.name: arrays[field.name] for field in dataclasses.fields(GroundTruth)})
+    except ValueError as err:
+        raise ValueError(f"{path}: ground truth of the wrong shape: {err}") from None
+
+
+def read_scene_toml(path: str | os.PathLike) -> str | None:
+    """The scene's TOML text stored in a file, or None (always None for ``.txt``)."""
+    path = Path(path)
+    return _format_of(path).read_scene_toml(path)
+
+
+def read_metadata(path: str | os.PathLike) -> dict:
+    """The metadata dict stored in a file; empty when there is none."""
+    path = Path(path)
+    encoded = _format_of(path).read_metadata_json(path)
+    if encoded is None:
+        return {}
+    try:
+        metadata = json.loads(encoded)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: metadata is not valid JSON: {err}") from None
+    if not isinstance(metadata, dict):
+        raise ValueError(f"{path}: metadata must be a JSON object, got {type(metadata).__name__}")
+    return metadata

@@ -1,0 +1,561 @@
+"""Dense optical flow by time-surface matching with TV regularisation (TV-L1).
+
+Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
+
+    E(u) = sum_p sum_x |S'_p(x + u(x)) - S_p(x)| + lambda_tv * TV(u),
+
+where ``S_p`` is the time surface of polarity ``p`` at ``t0`` and ``S'_p``
+the one at ``t0 + dt`` (Nagata, Sekikawa and Aoki, Sensors 21(4):1150,
+2021), both divided by ``dt`` so residuals are in units of ``dt`` and
+``lambda_tv`` weighs one pixel of flow difference against one ``dt`` of
+time-surface mismatch. ``TV`` is :func:`estimator.solvers.tv.tv_norm`.
+
+The scheme is the primal-dual TV-L1 of Zach, Pock and Bischof ("A duality
+based approach for realtime TV-L1 optical flow", DAGM 2007) in the
+Chambolle-Pock form (see :mod:`estimator.solvers.tv`):
+
+* coarse to fine over a pyramid of time surfaces (:func:`~estimator.solvers.tv.masked_downsample`:
+  mean of the defined values, so undefined pixels never leak in as times);
+* at each level, ``n_warps`` times: linearise ``S'_p`` around the current
+  flow ``u0``, ``rho_p(u) = S'_p(x + u0) + grad S'_p(x + u0) . (u - u0) - S_p(x)``;
+* then ``n_iterations`` primal-dual steps: dual ascent on ``grad u_bar``
+  with projection onto the disc of radius ``lambda_tv``, primal step
+  ``w = u + tau_primal div p`` followed by the exact proximal map of
+  ``sum_p |rho_p(u)|`` (:func:`prox_two_abs_linear`), over-relaxation by
+  ``theta``.
+
+Masks: the data term of polarity ``p`` at pixel ``x`` is active only where
+``S_p(x)`` is defined and the four pixels around ``x + u0`` that the
+bilinear sample of ``S'_p`` reads are all inside the sensor and defined
+(the gradient of ``S'_p`` is a central difference, one-sided where one
+neighbour is undefined). A pixel with neither term active has no data and
+takes its flow from its neighbours through TV alone. Masks are recomputed
+at every warp, since ``x + u0`` moves.
+
+The proximal map of a sum of *two* absolute linear terms is not the
+single-term TV-L1 threshold: it is solved exactly by enumerating the
+stationary points of every sign pattern (both terms nonzero, one of them
+zero, both zero) and keeping the candidate of least objective, which is the
+unique minimiser since the objective is strictly convex.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+
+from estimator.representation import as_event_arrays, time_surfaces
+from estimator.solvers.tv import (
+    GRADIENT_NORM_SQUARED,
+    _divergence_of,
+    _dual_ascent_kernel,
+    masked_downsample,
+    pyramid_shapes,
+    upsample_flow,
+)
+
+__all__ = [
+    "DEFAULT_LAMBDA_TV",
+    "DenseParams",
+    "DenseResult",
+    "check_window",
+    "dense_surface_matching_flow",
+    "prox_two_abs_linear",
+]
+
+DEFAULT_LAMBDA_TV = 0.15
+"""TV weight: one px/dt of flow jump between neighbours costs as much as 0.15 dt of time mismatch."""
+
+DEFAULT_N_WARPS = 4
+"""Linearisations per pyramid level."""
+
+DEFAULT_N_ITERATIONS = 20
+"""Primal-dual iterations per warp."""
+
+DEFAULT_N_LEVELS = 4
+"""Pyramid levels (the coarsest at 1/8 resolution handles flows of a few pixels per dt)."""
+
+DEFAULT_PYRAMID_SCALE = 0.5
+"""Size ratio between consecutive pyramid levels."""
+
+DEFAULT_STEP = 1.0 / math.sqrt(GRADIENT_NORM_SQUARED)
+"""Primal and dual step sizes: ``tau * sigma * 8 = 1``, the largest that converges."""
+
+DEFAULT_THETA = 1.0
+"""Over-relaxation of the primal-dual scheme (1 is Chambolle-Pock's choice)."""
+
+_STEP_PRODUCT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class DenseParams:
+    """Parameters of the dense TV solvers.
+
+    Attributes
+    ----------
+    lambda_tv : float
+        Weight of ``TV(u)``, ``> 0``; see :data:`DEFAULT_LAMBDA_TV` for its unit.
+    n_warps : int
+        Linearisations (surface matching) or proximal-gradient steps
+        (variance) per pyramid level, ``>= 1``.
+    n_iterations : int
+        Primal-dual iterations per warp, ``>= 1``.
+    n_levels : int
+        Pyramid levels, ``>= 1`` (fewer are used where a level would be
+        smaller than :data:`estimator.solvers.tv.MIN_LEVEL_SIZE`).
+    pyramid_scale : float
+        Size ratio between levels, in (0, 1).
+    theta : float
+        Over-relaxation, in [0, 1].
+    tau_primal, sigma_dual : float
+        Step sizes, positive with ``tau_primal * sigma_dual * 8 <= 1``.
+    """
+
+    lambda_tv: float = DEFAULT_LAMBDA_TV
+    n_warps: int = DEFAULT_N_WARPS
+    n_iterations: int = DEFAULT_N_ITERATIONS
+    n_levels: int = DEFAULT_N_LEVELS
+    pyramid_scale: float = DEFAULT_PYRAMID_SCALE
+    theta: float = DEFAULT_THETA
+    tau_primal: float = DEFAULT_STEP
+    sigma_dual: float = DEFAULT_STEP
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lambda_tv) and self.lambda_tv > 0):
+            raise ValueError(f"lambda_tv must be a finite number > 0, got {self.lambda_tv!r}")
+        for name in ("n_warps", "n_iterations", "n_levels"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (0.0 < self.pyramid_scale < 1.0):
+            raise ValueError(f"pyramid_scale must be in (0, 1), got {self.pyramid_scale!r}")
+        if not (0.0 <= self.theta <= 1.0):
+            raise ValueError(f"theta must be in [0, 1], got {self.theta!r}")
+        for name in ("tau_primal", "sigma_dual"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if self.tau_primal * self.sigma_dual * GRADIENT_NORM_SQUARED > 1.0 + _STEP_PRODUCT_TOLERANCE:
+            raise ValueError(
+                "step sizes must satisfy tau_primal * sigma_dual * 8 <= 1 to converge, got "
+                f"tau_primal={self.tau_primal!r}, sigma_dual={self.sigma_dual!r}"
+            )
+
+
+@dataclass
+class DenseResult:
+    """Result of a dense solver.
+
+    Attributes
+    ----------
+    flow : (H, W, 2) float64
+        Flow in pixels per ``dt``, ``[..., 0]`` along x.
+    data_mask : (H, W) bool
+        Pixels with a data term at the last step at full resolution; the
+        others got their flow from TV alone.
+    info : dict
+        ``level_shapes`` (finest first), ``total_iterations`` (primal-dual
+        iterations, all levels), timings in seconds and solver-specific entries.
+    """
+
+    flow: np.ndarray
+    data_mask: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def check_window(shape: tuple[int, int], t0: float, tau: float, dt: float) -> tuple[int, int]:
+    """Validate a sensor shape and a ``(t0, tau, dt)`` window; return ``(H, W)`` as ints.
+
+    Raises ``ValueError`` unless ``shape`` is two positive sizes, ``t0`` is
+    finite and ``0 < dt < tau`` (both finite, in seconds).
+    """
+    if len(shape) != 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
+        raise ValueError(f"shape must be (height, width) with positive sizes, got {shape!r}")
+    if not math.isfinite(t0):
+        raise ValueError(f"t0 must be a finite time in seconds, got {t0!r}")
+    if not (math.isfinite(tau) and tau > 0):
+        raise ValueError(f"tau must be a positive number of seconds, got {tau!r}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if dt >= tau:
+        raise ValueError(f"dt must be shorter than tau, got dt={dt!r} >= tau={tau!r}")
+    return int(shape[0]), int(shape[1])
+
+
+# --------------------------------------------------------------------------- proximal map
+
+
+@numba.njit(cache=True, nogil=True)
+def _two_term_objective(u0, u1, w0, w1, terms, step):
+    a10, a11, b1, a20, a21, b2 = terms
+    return (((u0 - w0) ** 2 + (u1 - w1) ** 2) / (2.0 * step)
+            + abs(a10 * u0 + a11 * u1 + b1) + abs(a20 * u0 + a21 * u1 + b2))
+
+
+@numba.njit(cache=True, nogil=True)
+def _prox_one(w0, w1, a0, a1, b, step):
+    """``argmin_u |u - w|^2 / (2 step) + |a.u + b|``: the TV-L1 threshold."""
+    g2 = a0 * a0 + a1 * a1
+    rho = a0 * w0 + a1 * w1 + b
+    if rho < -step * g2:
+        return w0 + step * a0, w1 + step * a1
+    if rho > step * g2:
+        return w0 - step * a0, w1 - step * a1
+    if g2 > 0.0:
+        return w0 - rho / g2 * a0, w1 - rho / g2 * a1
+    return w0, w1
+
+
+@numba.njit(cache=True, nogil=True)
+def _keep_better(best, u0, u1, w0, w1, terms, step):
+    """``best = (u0, u1, objective)``, replaced by the candidate ``(u0, u1)`` if lower."""
+    value = _two_term_objective(u0, u1, w0, w1, terms, step)
+    if value < best[2]:
+        return (u0, u1, value)
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _prox_two(w0, w1, a10, a11, b1, a20, a21, b2, step):
+    """``argmin_u |u - w|^2 / (2 step) + |a1.u + b1| + |a2.u + b2|``, exactly.
+
+    At the minimiser ``u = w - step (s1 a1 + s2 a2)`` with ``s_i = sign(rho_i)``
+    where ``rho_i = a_i.u + b_i != 0`` and ``s_i`` in [-1, 1] where
+    ``rho_i = 0`` (the optimality condition; it is also sufficient, the
+    objective being strictly convex). Each sign pattern gives one candidate:
+    both residuals zero (the intersection of the lines ``rho_i = 0``), one
+    zero (the projection of ``w - step s_j a_j`` on the line ``rho_i = 0``,
+    ``s_j = +-1``), none zero (``s`` in {-1, 1}^2). The first candidate that
+    meets the optimality condition is returned; should rounding make every
+    check fail, the candidate of least objective is (the minimiser is one
+    of them). Parallel lines that coincide are covered by the projections.
+    """
+    g1 = a10 * a10 + a11 * a11
+    g2 = a20 * a20 + a21 * a21
+    det = a10 * a21 - a11 * a20
+    if det != 0.0:  # rho_1 = rho_2 = 0
+        u0 = (-b1 * a21 + b2 * a11) / det
+        u1 = (-b2 * a10 + b1 * a20) / det
+        d0 = (w0 - u0) / step
+        d1 = (w1 - u1) / step
+        s1 = (d0 * a21 - d1 * a20) / det
+        s2 = (a10 * d1 - a11 * d0) / det
+        if abs(s1) <= 1.0 and abs(s2) <= 1.0:
+            return u0, u1
+    for s in (-1.0, 1.0):
+        if g1 > 0.0:  # rho_1 = 0, s2 = s
+            q0 = w0 - step * s * a20
+            q1 = w1 - step * s * a21
+            r = (a10 * q0 + a11 * q1 + b1) / g1
+            u0 = q0 - r * a10
+            u1 = q1 - r * a11
+            if abs(r) <= step and s * (a20 * u0 + a21 * u1 + b2) >= 0.0:
+                return u0, u1
+        if g2 > 0.0:  # rho_2 = 0, s1 = s
+            q0 = w0 - step * s * a10
+            q1 = w1 - step * s * a11
+            r = (a20 * q0 + a21 * q1 + b2) / g2
+            u0 = q0 - r * a20
+            u1 = q1 - r * a21
+            if abs(r) <= step and s * (a10 * u0 + a11 * u1 + b1) >= 0.0:
+                return u0, u1
+    for s1 in (-1.0, 1.0):
+        for s2 in (-1.0, 1.0):
+            u0 = w0 - step * (s1 * a10 + s2 * a20)
+            u1 = w1 - step * (s1 * a11 + s2 * a21)
+            if s1 * (a10 * u0 + a11 * u1 + b1) >= 0.0 and s2 * (a20 * u0 + a21 * u1 + b2) >= 0.0:
+                return u0, u1
+    return _prox_two_by_objective(w0, w1, a10, a11, b1, a20, a21, b2, step)
+
+
+@numba.njit(cache=True, nogil=True)
+def _prox_two_by_objective(w0, w1, a10, a11, b1, a20, a21, b2, step):
+    """The candidate of :func:`_prox_two` with the least objective (the fallback under rounding)."""
+    terms = (a10, a11, b1, a20, a21, b2)
+    best = (w0, w1, np.inf)
+    for s1 in (-1.0, 1.0):
+        for s2 in (-1.0, 1.0):
+            best = _keep_better(best, w0 - step * (s1 * a10 + s2 * a20),
+                                w1 - step * (s1 * a11 + s2 * a21), w0, w1, terms, step)
+    g1 = a10 * a10 + a11 * a11
+    g2 = a20 * a20 + a21 * a21
+    for s in (-1.0, 1.0):
+        if g1 > 0.0:
+            q0 = w0 - step * s * a20
+            q1 = w1 - step * s * a21
+            r = (a10 * q0 + a11 * q1 + b1) / g1
+            best = _keep_better(best, q0 - r * a10, q1 - r * a11, w0, w1, terms, step)
+        if g2 > 0.0:
+            q0 = w0 - step * s * a10
+            q1 = w1 - step * s * a11
+            r = (a20 * q0 + a21 * q1 + b2) / g2
+            best = _keep_better(best, q0 - r * a20, q1 - r * a21, w0, w1, terms, step)
+    det = a10 * a21 - a11 * a20
+    if det != 0.0:
+        best = _keep_better(best, (-b1 * a21 + b2 * a11) / det, (-b2 * a10 + b1 * a20) / det,
+                            w0, w1, terms, step)
+    return best[0], best[1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _prox_pixel(w0, w1, on0, on1, a00, a01, b0, a10, a11, b1, step):
+    """Proximal map of the active terms among ``|a0.u + b0|`` (``on0``) and ``|a1.u + b1|`` (``on1``)."""
+    if on0 and on1:
+        return _prox_two(w0, w1, a00, a01, b0, a10, a11, b1, step)
+    if on0:
+        return _prox_one(w0, w1, a00, a01, b0, step)
+    if on1:
+        return _prox_one(w0, w1, a10, a11, b1, step)
+    return w0, w1
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _prox_batch_kernel(w, a, b, active, step, out):
+    for i in numba.prange(w.shape[0]):
+        out[i, 0], out[i, 1] = _prox_pixel(
+            w[i, 0], w[i, 1], active[i, 0], active[i, 1],
+            a[i, 0, 0], a[i, 0, 1], b[i, 0], a[i, 1, 0], a[i, 1, 1], b[i, 1], step,
+        )
+
+
+def prox_two_abs_linear(
+    w: np.ndarray, a: np.ndarray, b: np.ndarray, step: float, active: np.ndarray | None = None,
+) -> np.ndarray:
+    """Proximal map of a sum of absolute linear terms, pointwise.
+
+    For each point ``i`` returns
+    ``argmin_u |u - w_i|^2 / (2 step) + sum_k active_ik |a_ik . u + b_ik|``
+    over ``u`` in R^2, exactly (the thresholding step of the dense solver).
+
+    Parameters
+    ----------
+    w : (N, 2) float
+        Points.
+    a : (N, 2, 2) float
+        ``a[i, k]`` is the coefficient vector of term ``k`` (one per polarity).
+    b : (N, 2) float
+        Offsets ``b[i, k]``.
+    step : float
+        Proximal step, ``> 0``.
+    active : (N, 2) bool, optional
+        Which terms count (all by default).
+
+    Returns
+    -------
+    (N, 2) float64
+    """
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != 2:
+        raise ValueError(f"w must have shape (N, 2), got {w.shape}")
+    n = w.shape[0]
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != (n, 2, 2):
+        raise ValueError(f"a must have shape {(n, 2, 2)}, got {a.shape}")
+    if b.shape != (n, 2):
+        raise ValueError(f"b must have shape {(n, 2)}, got {b.shape}")
+    if active is None:
+        active = np.ones((n, 2), bool)
+    active = np.asarray(active, dtype=bool)
+    if active.shape != (n, 2):
+        raise ValueError(f"active must have shape {(n, 2)}, got {active.shape}")
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step must be a finite number > 0, got {step!r}")
+    out = np.empty((n, 2))
+    _prox_batch_kernel(w, np.ascontiguousarray(a), np.ascontiguousarray(b), np.ascontiguousarray(active),
+                       float(step), out)
+    return out
+
+
+# --------------------------------------------------------------------------- dense kernels
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _surface_gradient_kernel(surface, grad):
+    """Central differences of each channel, one-sided next to undefined pixels, 0 if isolated."""
+    n_ch, h, w = surface.shape
+    for ch in range(n_ch):
+        for y in numba.prange(h):
+            for x in range(w):
+                centre = surface[ch, y, x]
+                gx = 0.0
+                gy = 0.0
+                if centre == centre:
+                    left = surface[ch, y, x - 1] if x > 0 else np.nan
+                    right = surface[ch, y, x + 1] if x < w - 1 else np.nan
+                    if left == left and right == right:
+                        gx = 0.5 * (right - left)
+                    elif right == right:
+                        gx = right - centre
+                    elif left == left:
+                        gx = centre - left
+                    up = surface[ch, y - 1, x] if y > 0 else np.nan
+                    down = surface[ch, y + 1, x] if y < h - 1 else np.nan
+                    if up == up and down == down:
+                        gy = 0.5 * (down - up)
+                    elif down == down:
+                        gy = down - centre
+                    elif up == up:
+                        gy = centre - up
+                grad[ch, y, x, 0] = gx
+                grad[ch, y, x, 1] = gy
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _linearise_kernel(surface, shifted, shifted_grad, u0, terms, active):
+    """Linearise ``S'_p(x + u) - S_p(x)`` around ``u0``: ``rho = a . u + b``, ``terms[y, x, p] = (a0, a1, b)``."""
+    n_ch, h, w = surface.shape
+    for y in numba.prange(h):
+        for x in range(w):
+            px = x + u0[y, x, 0]
+            py = y + u0[y, x, 1]
+            x0 = int(math.floor(px))
+            y0 = int(math.floor(py))
+            inside = x0 >= 0 and y0 >= 0 and x0 + 1 < w and y0 + 1 < h
+            fx = px - x0
+            fy = py - y0
+            for ch in range(n_ch):
+                s = surface[ch, y, x]
+                on = False
+                if inside and s == s:
+                    v00 = shifted[ch, y0, x0]
+                    v01 = shifted[ch, y0, x0 + 1]
+                    v10 = shifted[ch, y0 + 1, x0]
+                    v11 = shifted[ch, y0 + 1, x0 + 1]
+                    if v00 == v00 and v01 == v01 and v10 == v10 and v11 == v11:
+                        on = True
+                        w00 = (1 - fx) * (1 - fy)
+                        w01 = fx * (1 - fy)
+                        w10 = (1 - fx) * fy
+                        w11 = fx * fy
+                        value = w00 * v00 + w01 * v01 + w10 * v10 + w11 * v11
+                        g0 = (w00 * shifted_grad[ch, y0, x0, 0] + w01 * shifted_grad[ch, y0, x0 + 1, 0]
+                              + w10 * shifted_grad[ch, y0 + 1, x0, 0] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 0])
+                        g1 = (w00 * shifted_grad[ch, y0, x0, 1] + w01 * shifted_grad[ch, y0, x0 + 1, 1]
+                              + w10 * shifted_grad[ch, y0 + 1, x0, 1] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 1])
+                        terms[y, x, ch, 0] = g0
+                        terms[y, x, ch, 1] = g1
+                        terms[y, x, ch, 2] = value - g0 * u0[y, x, 0] - g1 * u0[y, x, 1] - s
+                active[y, x, ch] = on
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _primal_kernel(u, u_bar, p, terms, active, tau, theta):
+    """``u <- prox_{tau G}(u + tau div p)``, ``u_bar <- u + theta (u - u_old)``, per pixel."""
+    h, w = u.shape[0], u.shape[1]
+    for y in numba.prange(h):
+        for x in range(w):
+            old0 = u[y, x, 0]
+            old1 = u[y, x, 1]
+            w0 = old0 + tau * _divergence_of(p[y, x, 0, 0], p[y, x - 1, 0, 0], p[y, x, 0, 1],
+                                             p[y - 1, x, 0, 1], x, y, w, h)
+            w1 = old1 + tau * _divergence_of(p[y, x, 1, 0], p[y, x - 1, 1, 0], p[y, x, 1, 1],
+                                             p[y - 1, x, 1, 1], x, y, w, h)
+            new0, new1 = _prox_pixel(
+                w0, w1, active[y, x, 0], active[y, x, 1], terms[y, x, 0, 0], terms[y, x, 0, 1],
+                terms[y, x, 0, 2], terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2], tau,
+            )
+            u[y, x, 0] = new0
+            u[y, x, 1] = new1
+            u_bar[y, x, 0] = new0 + theta * (new0 - old0)
+            u_bar[y, x, 1] = new1 + theta * (new1 - old1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_level(surface, shifted, shifted_grad, u, p, u_bar, terms, active,
+                 lambda_tv, n_warps, n_iterations, tau, sigma, theta):
+    for _ in range(n_warps):
+        _linearise_kernel(surface, shifted, shifted_grad, u, terms, active)
+        for _ in range(n_iterations):
+            _dual_ascent_kernel(u_bar, p, sigma, lambda_tv)
+            _primal_kernel(u, u_bar, p, terms, active, tau, theta)
+    _linearise_kernel(surface, shifted, shifted_grad, u, terms, active)
+
+
+# --------------------------------------------------------------------------- public solver
+
+
+def _surface_pyramid(values: np.ndarray, shapes: list[tuple[int, int]], scale: float) -> list[np.ndarray]:
+    levels = [np.ascontiguousarray(values)]
+    for _ in shapes[1:]:
+        levels.append(masked_downsample(levels[-1], scale))
+    return levels
+
+
+def dense_surface_matching_flow(
+    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
+    params: DenseParams = DenseParams(),
+) -> DenseResult:
+    """Dense flow from the time surfaces at ``t0`` and ``t0 + dt`` by TV-L1.
+
+    Parameters
+    ----------
+    events : object with ``x, y, t, p`` or tuple
+        Events (see :func:`estimator.representation.as_event_arrays`); those
+        in ``(t0 - tau, t0 + dt]`` are used.
+    shape : (H, W)
+        Sensor size.
+    t0 : float
+        Reference time in seconds.
+    tau : float
+        Time-surface window in seconds, ``> dt``.
+    dt : float
+        Shift of the second surface in seconds, ``> 0``.
+    params : DenseParams
+        Solver parameters (defaults documented in this module).
+
+    Returns
+    -------
+    DenseResult
+        ``flow`` (H, W, 2) float64 in px per ``dt``; ``data_mask`` (H, W) bool.
+        Windows with no or a single event give zero flow and an empty mask.
+
+    Raises
+    ------
+    ValueError
+        For a bad shape, ``tau <= 0``, ``dt <= 0``, ``dt >= tau`` or a non-finite ``t0``.
+    """
+    h, w = check_window(shape, t0, tau, dt)
+    if not isinstance(params, DenseParams):
+        raise TypeError(f"params must be a DenseParams, got {type(params).__name__}")
+    start = time.perf_counter()
+    ev = as_event_arrays(events)
+    surface = time_surfaces(ev, (h, w), t0, tau).values / dt
+    shifted = time_surfaces(ev, (h, w), t0 + dt, tau).values / dt
+    shapes = pyramid_shapes((h, w), params.n_levels, params.pyramid_scale)
+    surfaces = _surface_pyramid(surface, shapes, params.pyramid_scale)
+    shifteds = _surface_pyramid(shifted, shapes, params.pyramid_scale)
+    surfaces_done = time.perf_counter()
+
+    level_seconds = []
+    flow = np.zeros(shapes[-1] + (2,))
+    for level in range(len(shapes) - 1, -1, -1):
+        level_start = time.perf_counter()
+        lh, lw = shapes[level]
+        if flow.shape[:2] != (lh, lw):
+            flow = upsample_flow(flow, (lh, lw), params.pyramid_scale)
+        shifted_grad = np.empty((2, lh, lw, 2))
+        _surface_gradient_kernel(shifteds[level], shifted_grad)
+        terms = np.zeros((lh, lw, 2, 3))
+        active = np.zeros((lh, lw, 2), np.bool_)
+        dual = np.zeros((lh, lw, 2, 2))
+        _solve_level(
+            surfaces[level], shifteds[level], shifted_grad, flow, dual, flow.copy(), terms, active,
+            float(params.lambda_tv), int(params.n_warps), int(params.n_iterations),
+            float(params.tau_primal), float(params.sigma_dual), float(params.theta),
+        )
+        level_seconds.append(time.perf_counter() - level_start)
+    end = time.perf_counter()
+    info = {
+        "level_shapes": shapes,
+        "total_iterations": len(shapes) * params.n_warps * params.n_iterations,
+        "surfaces_s": surfaces_done - start,
+        "level_s": level_seconds[::-1],
+        "total_s": end - start,
+    }
+    return DenseResult(flow=flow, data_mask=active.any(axis=2), info=info)

@@ -1,0 +1,167 @@
+"""Ground truth from the motion models: derivatives, composition, masks, warping."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.ndimage import map_coordinates
+
+from tsmsim.groundtruth import (
+    compute_ground_truth,
+    displacement_between,
+    layer_displacement,
+    max_speed,
+    velocity_at,
+)
+from tsmsim.render.planar import PlanarRenderer
+from tsmsim.scene import load_scene
+from tsmsim.scene import motion as mo
+from tsmsim.scene import texture as tx
+from tsmsim.scene.scene import Camera, Layer, Scene
+
+small = st.floats(-1.0, 1.0)
+times = st.floats(0.0, 0.5)
+
+
+@st.composite
+def motions(draw):
+    """Affine motions (constant rate or keyframed) and planes under twists or keyframed poses."""
+    kind = draw(st.sampled_from(["affine", "affine_keyframes", "plane_twist", "plane_keyframes"]))
+    if kind == "affine":
+        return mo.AffineMotion(
+            translation=mo.constant([0.0, 0.0], [draw(st.floats(-500, 500)), draw(st.floats(-500, 500))]),
+            angle=mo.constant(draw(small), draw(st.floats(-3, 3))),
+            log_scale=mo.constant(0.0, draw(small)),
+            center=(draw(st.floats(0, 50)), draw(st.floats(0, 40))),
+            origin=(draw(st.floats(-20, 0)), draw(st.floats(-20, 0))), texture_scale=draw(st.floats(0.5, 2.0)))
+    if kind == "affine_keyframes":
+        values = draw(st.lists(st.tuples(st.floats(-30, 30), st.floats(-30, 30)), min_size=3, max_size=3))
+        return mo.AffineMotion(translation=mo.keyframes([0.0, 0.3, 0.6], values),
+                               angle=mo.keyframes([0.0, 0.6], [0.0, draw(small)]))
+    k = mo.Intrinsics(60.0, 60.0, 24.5, 19.5)
+    if kind == "plane_twist":
+        cam = mo.ConstantTwist(linear=tuple(draw(st.floats(-0.3, 0.3)) for _ in range(3)),
+                               angular=tuple(draw(st.floats(-0.3, 0.3)) for _ in range(3)))
+    else:
+        pos = [[0, 0, 0], [draw(small) * 0.1, draw(small) * 0.1, draw(small) * 0.1], [0.05, 0.0, 0.1]]
+        rot = [[0, 0, 0], [draw(small) * 0.1, draw(small) * 0.1, 0.0], [0.0, 0.05, 0.02]]
+        cam = mo.KeyframedPoses([0.0, 0.3, 0.6], pos, rot)
+    return mo.PlaneMotion(k, cam, (64, 64), depth=2.0, plane_rotation=(draw(small) * 0.3, 0.0, 0.0))
+
+
+def _grid(w=50, h=40, step=7):
+    ys, xs = np.mgrid[0:h:step, 0:w:step].astype(float)
+    return np.stack([xs, ys, np.ones_like(xs)], axis=-1).reshape(-1, 3)
+
+
+@given(motion=motions(), t=times)
+def test_homography_derivative_matches_the_motion(motion, t):
+    h = 1e-6
+    numeric = (motion.homography(t + h) - motion.homography(t - h)) / (2 * h)
+    scale = np.abs(numeric).max() + np.abs(motion.homography(t)).max()
+    np.testing.assert_allclose(motion.homography_derivative(t), numeric, atol=1e-6 * scale)
+
+
+@given(motion=motions(), t0=times, t1=times, t2=times)
+def test_displacement_composes(motion, t0, t1, t2):
+    pts = _grid()
+    d01, f01 = layer_displacement(motion, t0, t1, pts)
+    moved = pts.copy()
+    moved[:, :2] += d01
+    d12, f12 = layer_displacement(motion, t1, t2, moved)
+    d02, f02 = layer_displacement(motion, t0, t2, pts)
+    ok = f01 & f12 & f02
+    np.testing.assert_allclose((d01 + d12)[ok], d02[ok], atol=1e-7 * (1 + np.abs(d02[ok]).max(initial=0)))
+
+
+@given(motion=motions(), t=st.floats(0.01, 0.5))
+def test_velocity_is_the_time_derivative_of_displacement(motion, t):
+    scene = Scene(Camera(50, 40, focal=60.0), 1.0, Layer(tx.uniform(8, 8, 0.5), motion, "reflect"))
+    renderer = PlanarRenderer(scene)
+    vel, vmask = velocity_at(renderer, t)
+    pts = _grid()
+    h = 1e-5
+    forward, f1 = layer_displacement(motion, t, t + h, pts)
+    backward, f2 = layer_displacement(motion, t, t - h, pts)
+    numeric = (forward - backward) / (2 * h)
+    xy = pts[:, :2].astype(int)
+    analytic = vel[xy[:, 1], xy[:, 0]]
+    ok = f1 & f2 & vmask[xy[:, 1], xy[:, 0]]
+    np.testing.assert_allclose(analytic[ok], numeric[ok], atol=1e-3 * (1 + np.abs(numeric).max()))
+
+
+def _warp_back_error(scene, t0, t1, scale=1.0):
+    """Mean |frame(t1) sampled at p + scale * d(p) - frame(t0)| over the mask."""
+    renderer = PlanarRenderer(scene)
+    f0, f1 = renderer.render(t0), renderer.render(t1)
+    disp, mask = displacement_between(renderer, t0, t1)
+    h, w = f0.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(float)
+    warped = map_coordinates(f1, [ys + scale * disp[..., 1], xs + scale * disp[..., 0]], order=1, mode="nearest")
+    return float(np.abs(warped - f0)[mask].mean()), mask
+
+
+def _smooth_textured(scene):
+    """The same scene and motions with smooth noise textures (alpha kept)."""
+    def smooth(layer, seed):
+        h, w = layer.texture.shape
+        noise = tx.noise(w, h, seed=seed, scale=3.0)
+        return dataclasses.replace(layer, texture=tx.Texture(noise.intensity, layer.texture.alpha))
+    fg = tuple(smooth(layer, k + 1) for k, layer in enumerate(scene.foreground))
+    return dataclasses.replace(scene, background=smooth(scene.background, 0), foreground=fg)
+
+
+def test_frame_warped_back_matches_exactly_for_integer_displacement():
+    scene = load_scene("brick")  # 200 px/s: exactly 2 px in 10 ms
+    err, mask = _warp_back_error(scene, 0.02, 0.03)
+    assert mask.mean() > 0.95
+    assert err < 1e-7
+
+
+@pytest.mark.parametrize("name", ["rotation", "zoom", "tilted_plane", "objects", "speed_change"])
+def test_frame_warped_back_by_ground_truth_beats_any_rescaled_flow(name):
+    # Resampling a rendered frame adds interpolation error, so the warped frame matches
+    # only approximately; the law is that the true displacement is the photometric
+    # optimum: shrinking or stretching it by 3 % is worse, and it removes most of the
+    # unwarped difference. Smooth textures keep interpolation error small.
+    scene = _smooth_textured(load_scene(name))
+    err, mask = _warp_back_error(scene, 0.04, 0.06)
+    assert mask.mean() > 0.9
+    for scale in (0.97, 1.03):
+        assert err < _warp_back_error(scene, 0.04, 0.06, scale)[0]
+    assert err < 0.1 * _warp_back_error(scene, 0.04, 0.06, 0.0)[0]
+
+
+def test_occluded_and_departing_points_are_masked():
+    scene = load_scene("rectangle")  # (400, -200) px/s over a static background
+    renderer = PlanarRenderer(scene)
+    disp, mask = displacement_between(renderer, 0.0, 0.05)  # the rectangle moves by (20, -10)
+    # background just up-right of the rectangle at t0 is covered at t1
+    assert not mask[115, 215]
+    # the rectangle's own pixels move with it and stay visible
+    assert mask[140, 150] and np.allclose(disp[140, 150], [20.0, -10.0])
+    # the background far away is static and valid
+    assert mask[10, 10] and np.all(disp[10, 10] == 0)
+    far = compute_ground_truth(renderer, [], [(0.0, 10.0)])  # the rectangle leaves the frame
+    assert not far.displacement_mask[0, 140, 150]
+
+
+def test_anti_aliased_edges_are_masked():
+    scene = load_scene("rectangle")
+    renderer = PlanarRenderer(scene)
+    _, mask = velocity_at(renderer, 0.0011)  # (0.44, -0.22) px off the pixel grid
+    lowest, highest = renderer.coverage(0.0011)
+    partial = (highest[1] > 0) & (lowest[1] < 1)
+    assert partial.sum() > 100
+    assert not mask[partial].any()
+    assert mask[~partial].all()
+
+
+@given(t=times)
+def test_max_speed_bounds_the_velocity_field_of_affine_scenes(t):
+    scene = load_scene("objects")
+    renderer = PlanarRenderer(scene)
+    vel, mask = velocity_at(renderer, t)
+    assert np.hypot(vel[..., 0], vel[..., 1])[mask].max() <= max_speed(renderer, t) * (1 + 1e-6)
