@@ -61,16 +61,10 @@ def stage_times(frames: list[np.ndarray]) -> dict[str, float]:
         c0 = time.perf_counter()
         model._load_log(model._log_next, frames[k], "image", from_log=False)
         c1 = time.perf_counter()
-        n, *model._buffers = pixel_model._step_kernel(
-            model._log_prev, model._log_next, model._reference, model._last_event_time,
-            model._threshold_pos, model._threshold_neg, t_prev, t, 0.0, 0.0, *model._no_noise,
-            model._active, *model._buffers,
-        )
+        n = model._run_kernel(t)
         c2 = time.perf_counter()
         pixel_model._sort_by_time(*(b[:n] for b in model._buffers), t_prev, t)
         c3 = time.perf_counter()
-        model._log_prev, model._log_next = model._log_next, model._log_prev
-        model._time = t
         for name, seconds in zip(totals, (c1 - c0, c2 - c1, c3 - c2)):
             totals[name] += seconds
     return {name: total / (len(frames) - 1) for name, total in totals.items()}

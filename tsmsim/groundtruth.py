@@ -11,6 +11,7 @@ another layer at ``t1`` are masked out.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -191,6 +192,14 @@ def layer_displacement(motion, t0: float, t1: float, points: np.ndarray) -> tupl
     return d, front
 
 
+@functools.lru_cache(maxsize=8)
+def _speed_grid(h: int, w: int, samples: int) -> np.ndarray:
+    xs, ys = np.meshgrid(np.linspace(0, w - 1, samples), np.linspace(0, h - 1, samples))
+    grid = np.stack([xs, ys, np.ones_like(xs)], axis=-1).reshape(-1, 3)
+    grid.flags.writeable = False
+    return grid
+
+
 def max_speed(renderer: "PlanarRenderer", t: float, samples: int = 9) -> float:
     """Largest image speed (px/s) of any layer at ``t`` over a grid of image points.
 
@@ -199,9 +208,7 @@ def max_speed(renderer: "PlanarRenderer", t: float, samples: int = 9) -> float:
     planes seen in perspective the grid (``samples`` x ``samples``, corners
     included) gives an estimate.
     """
-    h, w = renderer.shape
-    xs, ys = np.meshgrid(np.linspace(0, w - 1, samples), np.linspace(0, h - 1, samples))
-    pts = np.stack([xs, ys, np.ones_like(xs)], axis=-1).reshape(-1, 3)
+    pts = _speed_grid(*renderer.shape, samples)
     fastest = 0.0
     for layer in renderer.scene.layers:
         v, front = _layer_velocity(layer.motion, t, pts)

@@ -46,13 +46,19 @@ _KIND_SMOOTH_ABS = 0
 _KIND_HALF_SQUARE = 1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def rho_and_derivative(kind, eps, r):
-    """Penalty and its derivative at residual ``r`` (seconds), for a kernel code ``kind``."""
-    if kind == _KIND_HALF_SQUARE:
-        return 0.5 * r * r, r
+    """Penalty and its derivative at residual ``r`` (seconds), for a kernel code ``kind``.
+
+    Branch-free (both forms are computed and one selected) so that loops
+    over pixels vectorise; with ``error_model="numpy"`` the unused ``r / root``
+    of ``"l2"`` at ``r = 0`` is a harmless NaN, never an exception.
+    """
     root = np.sqrt(r * r + eps * eps)
-    return root - eps, r / root
+    smooth = kind == _KIND_SMOOTH_ABS
+    value = (root - eps) if smooth else 0.5 * r * r
+    derivative = (r / root) if smooth else r
+    return value, derivative
 
 
 @numba.njit(cache=True, nogil=True)

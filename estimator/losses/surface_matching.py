@@ -71,64 +71,48 @@ class SurfaceMatchingLoss:
         self.rho = get_rho(rho)
         self.normalise = bool(normalise)
         self.shape = surface.shape
+        self._surface = np.ascontiguousarray(surface.values)
         self._shifted = np.ascontiguousarray(shifted.values)
         channel, row, col = np.nonzero(surface.defined)
         self._channel = channel.astype(np.int64)
         self._row = row.astype(np.int64)
         self._col = col.astype(np.int64)
         self._value = np.ascontiguousarray(surface.values[channel, row, col])
-        self._dense = np.ascontiguousarray(surface.values)
 
     def __call__(self, flow: Any) -> tuple[float, np.ndarray]:
         u = as_flow(flow, self.shape)
         if u.ndim == 1:
-            flow_x, flow_y = u[:1].copy(), u[1:].copy()
-        else:
-            flow_x = np.ascontiguousarray(u[self._row, self._col, 0])
-            flow_y = np.ascontiguousarray(u[self._row, self._col, 1])
+            grad = np.zeros(2)
+            value, terms = _single_flow_kernel(
+                self._surface, self._shifted, u[0], u[1], self.rho.kind, self.rho.eps, True, grad,
+            )
+            return self._normalised(value, grad, terms)
+        flow_x = np.ascontiguousarray(u[self._row, self._col, 0])
+        flow_y = np.ascontiguousarray(u[self._row, self._col, 1])
         grad_x = np.zeros_like(flow_x)
         grad_y = np.zeros_like(flow_y)
-        value, terms = _loss_kernel(
+        value, terms = _per_pixel_kernel(
             self._channel, self._row, self._col, self._value, self._shifted,
             flow_x, flow_y, self.rho.kind, self.rho.eps, grad_x, grad_y,
         )
-        scale = 1.0 / terms if (self.normalise and terms > 0) else 1.0
-        if u.ndim == 1:
-            return float(value * scale), np.array([grad_x[0], grad_y[0]]) * scale
         h, w = self.shape
         pixel = self._row * w + self._col
-        grad = np.stack(
-            [np.bincount(pixel, grad_x, h * w), np.bincount(pixel, grad_y, h * w)], axis=-1,
-        )
-        return float(value * scale), grad.reshape(h, w, 2) * scale
+        grad = np.stack([np.bincount(pixel, grad_x, h * w), np.bincount(pixel, grad_y, h * w)], axis=-1)
+        return self._normalised(value, grad.reshape(h, w, 2), terms)
 
     def evaluate_grid(self, grid_u: np.ndarray, grid_v: np.ndarray) -> np.ndarray:
-        """Loss at every single flow ``(grid_u[i], grid_v[j])``: a (len(grid_v), len(grid_u)) array.
-
-        Flows are grouped by their fractional parts: for each pair of
-        fractions the shifted surface is interpolated once, on a padded grid
-        covering every integer offset, and each flow of the pair then costs
-        one look-up per pixel. A grid whose step divides 1 (0.25, 0.5, 1)
-        has few fractions and is cheap.
-        """
-        int_u, frac_u, which_u = _split_offsets(grid_u)
-        int_v, frac_v, which_v = _split_offsets(grid_v)
-        out = np.empty((int_v.shape[0], int_u.shape[0]))
-        _grid_kernel(
-            self._dense, self._shifted, int_u, frac_u, which_u, int_v, frac_v, which_v,
-            self.rho.kind, self.rho.eps, self.normalise, out,
-        )
+        """Loss at every single flow ``(grid_u[i], grid_v[j])``: a (len(grid_v), len(grid_u)) array."""
+        gu = np.ascontiguousarray(grid_u, dtype=np.float64).reshape(-1)
+        gv = np.ascontiguousarray(grid_v, dtype=np.float64).reshape(-1)
+        if not (np.all(np.isfinite(gu)) and np.all(np.isfinite(gv))):
+            raise ValueError("grid_u and grid_v must be finite flows in px per dt")
+        out = np.empty((gv.shape[0], gu.shape[0]))
+        _grid_kernel(self._surface, self._shifted, gu, gv, self.rho.kind, self.rho.eps, self.normalise, out)
         return out
 
-
-def _split_offsets(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integer parts (int64), distinct fractional parts, and each flow's fraction index."""
-    g = np.asarray(grid, dtype=np.float64).reshape(-1)
-    if not np.all(np.isfinite(g)):
-        raise ValueError(f"grid flows must be finite px per dt, got {g[~np.isfinite(g)][:3]}")
-    whole = np.floor(g)
-    fractions, which = np.unique(g - whole, return_inverse=True)
-    return whole.astype(np.int64), fractions, which.astype(np.int64)
+    def _normalised(self, value: float, grad: np.ndarray, terms: float) -> tuple[float, np.ndarray]:
+        scale = 1.0 / terms if (self.normalise and terms > 0) else 1.0
+        return float(value * scale), grad * scale
 
 
 def surface_matching_loss(
@@ -159,99 +143,88 @@ def surface_matching_loss(
     return SurfaceMatchingLoss(surface, shifted, rho, normalise)(flow)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _sample(shifted, c, xs, ys):
-    """Bilinear ``S'_c`` at ``(xs, ys)`` and its x, y derivatives; NaN value when a neighbour is missing."""
-    h, w = shifted.shape[1], shifted.shape[2]
-    if not (0.0 <= xs < w - 1 and 0.0 <= ys < h - 1):
-        return np.nan, 0.0, 0.0
-    i0 = int(xs)
-    j0 = int(ys)
-    fx = xs - i0
-    fy = ys - j0
-    a = shifted[c, j0, i0]
-    b = shifted[c, j0, i0 + 1]
-    cc = shifted[c, j0 + 1, i0]
-    d = shifted[c, j0 + 1, i0 + 1]
-    top = a + fx * (b - a)
-    bottom = cc + fx * (d - cc)
-    value = top + fy * (bottom - top)  # NaN if any neighbour is NaN
-    d_x = (1.0 - fy) * (b - a) + fy * (d - cc)
-    d_y = bottom - top
-    return value, d_x, d_y
-
-
-@numba.njit(cache=True, nogil=True)
-def _loss_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, eps, grad_x, grad_y):
-    total = 0.0
-    terms = 0
-    per_term = flow_x.shape[0] > 1
-    for k in range(value.shape[0]):
-        e = k if per_term else 0
-        sampled, d_x, d_y = _sample(shifted, channel[k], col[k] + flow_x[e], row[k] + flow_y[e])
-        if np.isnan(sampled):
-            continue
-        penalty, slope = rho_and_derivative(kind, eps, sampled - value[k])
-        total += penalty
-        terms += 1
-        grad_x[e] += slope * d_x
-        grad_y[e] += slope * d_y
-    return total, terms
-
-
 _SUM_FASTMATH = {"reassoc", "nsz", "contract"}
 """Lets the pixel sums vectorise; no "nnan", so undefined (NaN) pixels are still caught."""
 
 
-@numba.njit(cache=True, nogil=True)
-def _interpolate_padded(shifted, fx, fy, ix0, iy0, padded):
-    """``padded[c, j, i]`` = bilinear ``S'_c`` at ``(i + ix0 + fx, j + iy0 + fy)``, NaN by the term rule."""
-    h, w = shifted.shape[1], shifted.shape[2]
-    for c in range(padded.shape[0]):
-        for j in range(padded.shape[1]):
-            j0 = j + iy0
-            for i in range(padded.shape[2]):
-                i0 = i + ix0
-                if j0 < 0 or i0 < 0 or j0 + 1 >= h or i0 + 1 >= w:
-                    padded[c, j, i] = np.nan
-                    continue
+@numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
+def _single_flow_kernel(surface, shifted, u, v, kind, eps, with_gradient, grad):
+    """Loss, number of terms, and (if asked) gradient into ``grad`` (2,), for one flow (u, v).
+
+    One flow gives every pixel the same cell offset ``floor(u), floor(v)`` and
+    the same bilinear weights, so the sum runs over contiguous rows; a term is
+    dropped when its residual is NaN (``S`` or a neighbour undefined).
+    """
+    n_channels, h, w = surface.shape
+    iu = int(np.floor(u))
+    iv = int(np.floor(v))
+    fx = u - iu
+    fy = v - iv
+    total = 0.0
+    terms = 0.0
+    grad_u = 0.0
+    grad_v = 0.0
+    for c in range(n_channels):
+        for y in range(max(0, -iv), min(h, h - 1 - iv)):
+            j0 = y + iv
+            for x in range(max(0, -iu), min(w, w - 1 - iu)):
+                i0 = x + iu
                 a = shifted[c, j0, i0]
                 b = shifted[c, j0, i0 + 1]
                 cc = shifted[c, j0 + 1, i0]
                 d = shifted[c, j0 + 1, i0 + 1]
                 top = a + fx * (b - a)
                 bottom = cc + fx * (d - cc)
-                padded[c, j, i] = top + fy * (bottom - top)
-
-
-@numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH)
-def _offset_sum(padded, dense, oy, ox, kind, eps):
-    """Sum of rho over the defined terms of ``padded`` shifted by (oy, ox) against ``dense``; and their count."""
-    total = 0.0
-    terms = 0
-    for c in range(dense.shape[0]):
-        for y in range(dense.shape[1]):
-            for x in range(dense.shape[2]):
-                r = padded[c, y + oy, x + ox] - dense[c, y, x]
+                r = top + fy * (bottom - top) - surface[c, y, x]
                 defined = r == r
-                total += rho_and_derivative(kind, eps, r)[0] if defined else 0.0
-                terms += 1 if defined else 0
+                penalty, slope = rho_and_derivative(kind, eps, r)
+                total += penalty if defined else 0.0
+                terms += 1.0 if defined else 0.0
+                if with_gradient:
+                    grad_u += slope * ((1.0 - fy) * (b - a) + fy * (d - cc)) if defined else 0.0
+                    grad_v += slope * (bottom - top) if defined else 0.0
+    grad[0] = grad_u
+    grad[1] = grad_v
     return total, terms
 
 
-@numba.njit(cache=True, nogil=True)
-def _grid_kernel(dense, shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, kind, eps, normalise, out):
-    h, w = dense.shape[1], dense.shape[2]
-    ix0, iy0 = int_u.min(), int_v.min()
-    padded = np.empty((2, h + int_v.max() - iy0, w + int_u.max() - ix0))
-    for a in range(frac_v.shape[0]):
-        for b in range(frac_u.shape[0]):
-            _interpolate_padded(shifted, frac_u[b], frac_v[a], ix0, iy0, padded)
-            for jv in range(int_v.shape[0]):
-                if which_v[jv] != a:
-                    continue
-                for iu in range(int_u.shape[0]):
-                    if which_u[iu] != b:
-                        continue
-                    total, terms = _offset_sum(padded, dense, int_v[jv] - iy0, int_u[iu] - ix0, kind, eps)
-                    out[jv, iu] = total / terms if (normalise and terms > 0) else total
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _grid_kernel(surface, shifted, grid_u, grid_v, kind, eps, normalise, out):
+    unused = np.zeros(2)
+    for jv in range(grid_v.shape[0]):
+        for iu in range(grid_u.shape[0]):
+            total, terms = _single_flow_kernel(surface, shifted, grid_u[iu], grid_v[jv], kind, eps, False, unused)
+            out[jv, iu] = total / terms if (normalise and terms > 0) else total
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, eps, grad_x, grad_y):
+    """Loss and number of terms for a flow per term ``k`` (at pixel ``row[k], col[k]``)."""
+    h, w = shifted.shape[1], shifted.shape[2]
+    total = 0.0
+    terms = 0.0
+    for k in range(value.shape[0]):
+        xs = col[k] + flow_x[k]
+        ys = row[k] + flow_y[k]
+        if not (0.0 <= xs < w - 1 and 0.0 <= ys < h - 1):
+            continue
+        i0 = int(xs)
+        j0 = int(ys)
+        fx = xs - i0
+        fy = ys - j0
+        c = channel[k]
+        a = shifted[c, j0, i0]
+        b = shifted[c, j0, i0 + 1]
+        cc = shifted[c, j0 + 1, i0]
+        d = shifted[c, j0 + 1, i0 + 1]
+        top = a + fx * (b - a)
+        bottom = cc + fx * (d - cc)
+        r = top + fy * (bottom - top) - value[k]
+        if np.isnan(r):
+            continue
+        penalty, slope = rho_and_derivative(kind, eps, r)
+        total += penalty
+        terms += 1.0
+        grad_x[k] = slope * ((1.0 - fy) * (b - a) + fy * (d - cc))
+        grad_y[k] = slope * (bottom - top)
+    return total, terms

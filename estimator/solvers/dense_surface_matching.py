@@ -52,6 +52,7 @@ import numpy as np
 from estimator.representation import as_event_arrays, time_surfaces
 from estimator.solvers.tv import (
     GRADIENT_NORM_SQUARED,
+    band_count,
     _divergence_of,
     _dual_ascent_kernel,
     masked_downsample,
@@ -407,8 +408,17 @@ def _surface_gradient_kernel(surface, grad):
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _linearise_kernel(surface, shifted, shifted_grad, u0, terms, active):
-    """Linearise ``S'_p(x + u) - S_p(x)`` around ``u0``: ``rho = a . u + b``, ``terms[y, x, p] = (a0, a1, b)``."""
+def _linearise_kernel(surface, shifted, shifted_grad, u0, step, terms, active, crossing):
+    """Linearise ``S'_p(x + u) - S_p(x)`` around ``u0``: ``rho_p = a_p . u + b_p``.
+
+    Writes ``terms[y, x, p] = (a_p0, a_p1, b_p)``, ``active[y, x, p]`` and, where
+    both terms are active and their zero lines cross, ``crossing[y, x] =
+    (c0, c1, m00, m01, m10, m11)``: the crossing point ``c`` and ``M^-1 / step``
+    with ``M = [a_0 a_1]``, so that the multipliers of the prox at ``w`` are
+    ``m (w - c)`` (``crossing[y, x, 0]`` is NaN elsewhere). The terms stay
+    fixed for a warp, so this moves the divisions of the commonest case of
+    :func:`_prox_two` out of the iterations.
+    """
     n_ch, h, w = surface.shape
     for y in numba.prange(h):
         for x in range(w):
@@ -442,39 +452,71 @@ def _linearise_kernel(surface, shifted, shifted_grad, u0, terms, active):
                         terms[y, x, ch, 1] = g1
                         terms[y, x, ch, 2] = value - g0 * u0[y, x, 0] - g1 * u0[y, x, 1] - s
                 active[y, x, ch] = on
+            crossing[y, x, 0] = np.nan
+            if active[y, x, 0] and active[y, x, 1]:
+                a00, a01, b0 = terms[y, x, 0, 0], terms[y, x, 0, 1], terms[y, x, 0, 2]
+                a10, a11, b1 = terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2]
+                det = a00 * a11 - a01 * a10
+                if det != 0.0:
+                    crossing[y, x, 0] = (-b0 * a11 + b1 * a01) / det
+                    crossing[y, x, 1] = (-b1 * a00 + b0 * a10) / det
+                    scale = 1.0 / (det * step)
+                    crossing[y, x, 2] = a11 * scale
+                    crossing[y, x, 3] = -a10 * scale
+                    crossing[y, x, 4] = -a01 * scale
+                    crossing[y, x, 5] = a00 * scale
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _primal_kernel(u, u_bar, p, terms, active, tau, theta):
-    """``u <- prox_{tau G}(u + tau div p)``, ``u_bar <- u + theta (u - u_old)``, per pixel."""
+@numba.njit(cache=True, nogil=True)
+def _primal_row(u, u_bar, p, terms, active, crossing, y, tau, theta):
+    """Row ``y`` of :func:`_primal_kernel`."""
     h, w = u.shape[0], u.shape[1]
-    for y in numba.prange(h):
-        for x in range(w):
-            old0 = u[y, x, 0]
-            old1 = u[y, x, 1]
-            w0 = old0 + tau * _divergence_of(p[y, x, 0, 0], p[y, x - 1, 0, 0], p[y, x, 0, 1],
-                                             p[y - 1, x, 0, 1], x, y, w, h)
-            w1 = old1 + tau * _divergence_of(p[y, x, 1, 0], p[y, x - 1, 1, 0], p[y, x, 1, 1],
-                                             p[y - 1, x, 1, 1], x, y, w, h)
+    for x in range(w):
+        old0 = u[y, x, 0]
+        old1 = u[y, x, 1]
+        w0 = old0 + tau * _divergence_of(p[y, x, 0, 0], p[y, x - 1, 0, 0], p[y, x, 0, 1],
+                                         p[y - 1, x, 0, 1], x, y, w, h)
+        w1 = old1 + tau * _divergence_of(p[y, x, 1, 0], p[y, x - 1, 1, 0], p[y, x, 1, 1],
+                                         p[y - 1, x, 1, 1], x, y, w, h)
+        c0 = crossing[y, x, 0]
+        c1 = crossing[y, x, 1]
+        s0 = crossing[y, x, 2] * (w0 - c0) + crossing[y, x, 3] * (w1 - c1)
+        s1 = crossing[y, x, 4] * (w0 - c0) + crossing[y, x, 5] * (w1 - c1)
+        if abs(s0) <= 1.0 and abs(s1) <= 1.0:  # both residuals zero (False where c is NaN)
+            new0, new1 = c0, c1
+        else:
             new0, new1 = _prox_pixel(
                 w0, w1, active[y, x, 0], active[y, x, 1], terms[y, x, 0, 0], terms[y, x, 0, 1],
                 terms[y, x, 0, 2], terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2], tau,
             )
-            u[y, x, 0] = new0
-            u[y, x, 1] = new1
-            u_bar[y, x, 0] = new0 + theta * (new0 - old0)
-            u_bar[y, x, 1] = new1 + theta * (new1 - old1)
+        u[y, x, 0] = new0
+        u[y, x, 1] = new1
+        u_bar[y, x, 0] = new0 + theta * (new0 - old0)
+        u_bar[y, x, 1] = new1 + theta * (new1 - old1)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
+    """``u <- prox_{tau G}(u + tau div p)``, ``u_bar <- u + theta (u - u_old)``, per pixel.
+
+    ``crossing`` (see :func:`_linearise_kernel`) must have been computed with
+    this ``tau``. Each row writes only itself: deterministic in parallel.
+    """
+    h = u.shape[0]
+    for band in numba.prange(n_bands):
+        for y in range(band * h // n_bands, (band + 1) * h // n_bands):
+            _primal_row(u, u_bar, p, terms, active, crossing, y, tau, theta)
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_level(surface, shifted, shifted_grad, u, p, u_bar, terms, active,
-                 lambda_tv, n_warps, n_iterations, tau, sigma, theta):
+def _solve_level(surface, shifted, shifted_grad, u, p, u_bar, terms, active, crossing,
+                 lambda_tv, n_warps, n_iterations, tau, sigma, theta, n_bands):
     for _ in range(n_warps):
-        _linearise_kernel(surface, shifted, shifted_grad, u, terms, active)
+        _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing)
         for _ in range(n_iterations):
-            _dual_ascent_kernel(u_bar, p, sigma, lambda_tv)
-            _primal_kernel(u, u_bar, p, terms, active, tau, theta)
-    _linearise_kernel(surface, shifted, shifted_grad, u, terms, active)
+            _dual_ascent_kernel(u_bar, p, sigma, lambda_tv, n_bands)
+            _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands)
+    _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing)
 
 
 # --------------------------------------------------------------------------- public solver
@@ -533,6 +575,7 @@ def dense_surface_matching_flow(
     surfaces_done = time.perf_counter()
 
     level_seconds = []
+    n_bands = band_count()
     flow = np.zeros(shapes[-1] + (2,))
     for level in range(len(shapes) - 1, -1, -1):
         level_start = time.perf_counter()
@@ -543,11 +586,12 @@ def dense_surface_matching_flow(
         _surface_gradient_kernel(shifteds[level], shifted_grad)
         terms = np.zeros((lh, lw, 2, 3))
         active = np.zeros((lh, lw, 2), np.bool_)
+        crossing = np.empty((lh, lw, 6))
         dual = np.zeros((lh, lw, 2, 2))
         _solve_level(
-            surfaces[level], shifteds[level], shifted_grad, flow, dual, flow.copy(), terms, active,
+            surfaces[level], shifteds[level], shifted_grad, flow, dual, flow.copy(), terms, active, crossing,
             float(params.lambda_tv), int(params.n_warps), int(params.n_iterations),
-            float(params.tau_primal), float(params.sigma_dual), float(params.theta),
+            float(params.tau_primal), float(params.sigma_dual), float(params.theta), n_bands,
         )
         level_seconds.append(time.perf_counter() - level_start)
     end = time.perf_counter()

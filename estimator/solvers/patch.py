@@ -26,7 +26,7 @@ from estimator.losses.registry import GridLoss, Loss
 from estimator.representation import EventArrays, as_event_arrays
 
 __all__ = [
-    "DEFAULT_GRID_STEP", "DEFAULT_SEARCH_RADIUS", "Patch", "PatchResult",
+    "DEFAULT_COARSE_STEP", "DEFAULT_GRID_STEP", "DEFAULT_SEARCH_RADIUS", "Patch", "PatchResult",
     "estimate_patch_flow", "loss_landscape", "patch_events",
 ]
 
@@ -34,7 +34,19 @@ DEFAULT_SEARCH_RADIUS = 3.0
 """Half width of the square of flows searched, px per dt."""
 
 DEFAULT_GRID_STEP = 0.25
-"""Spacing of the grid search, px per dt."""
+"""Spacing of the final grid search, px per dt."""
+
+DEFAULT_COARSE_STEP = 1.0
+"""Spacing of the first, whole-box grid search, px per dt."""
+
+REFINE_FTOL = 1e-9
+"""L-BFGS-B stops when the loss, scaled by the grid's spread, falls by less than this (relative)."""
+
+REFINE_GTOL = 1e-6
+"""L-BFGS-B stops when the scaled projected gradient is below this, per px per dt."""
+
+REFINE_MAX_ITERATIONS = 50
+"""At most this many L-BFGS-B iterations."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,7 +144,7 @@ def loss_landscape(loss: Loss, u_range: Any, v_range: Any) -> np.ndarray:
 
 def estimate_patch_flow(
     loss: Loss, search_radius: float = DEFAULT_SEARCH_RADIUS, grid_step: float = DEFAULT_GRID_STEP,
-    refine: bool = True,
+    refine: bool = True, coarse_step: float | None = DEFAULT_COARSE_STEP,
 ) -> PatchResult:
     """One flow for a patch: grid search, then L-BFGS-B from the best grid point.
 
@@ -143,37 +155,70 @@ def estimate_patch_flow(
     search_radius : float
         Flows in ``[-search_radius, search_radius]^2`` px per dt are searched, ``> 0``.
     grid_step : float
-        Grid spacing in px per dt, ``0 < grid_step <= search_radius``. The grid
-        is ``grid_step * k`` for integers ``|k| <= search_radius / grid_step``,
-        so it holds zero flow.
+        Spacing of the final grid in px per dt, ``0 < grid_step <= search_radius``.
     refine : bool
-        Refine the best grid point with L-BFGS-B (bounded to the grid cells
-        around it, inside the search box).
+        Refine the best grid point with L-BFGS-B and the loss's gradient,
+        bounded to the grid cells around it (inside the search box).
+    coarse_step : float or None
+        If larger than ``grid_step``: first search the whole box with this
+        spacing, then a ``grid_step`` grid reaching ``coarse_step`` around the
+        best coarse point. ``None`` searches the whole box at ``grid_step``.
 
     Returns
     -------
     PatchResult
+        ``landscape``, ``grid_u`` and ``grid_v`` are those of the ``grid_step``
+        grid (the whole box when ``coarse_step`` is None).
     """
-    if not (np.isfinite(search_radius) and search_radius > 0):
-        raise ValueError(f"search_radius must be a positive flow in px per dt, got {search_radius!r}")
-    if not (np.isfinite(grid_step) and 0 < grid_step <= search_radius):
-        raise ValueError(
-            f"grid_step must be in (0, search_radius={search_radius!r}] px per dt, got {grid_step!r}"
-        )
-    half = int(np.floor(search_radius / grid_step + 1e-9))
-    grid = grid_step * np.arange(-half, half + 1, dtype=np.float64)
-    landscape = loss_landscape(loss, grid, grid)
+    radius = _positive("search_radius", search_radius)
+    step = _positive("grid_step", grid_step)
+    if step > radius:
+        raise ValueError(f"grid_step must be at most search_radius={radius!r} px per dt, got {step!r}")
+    centre = np.zeros(2)
+    if coarse_step is not None and _positive("coarse_step", coarse_step) > step:
+        coarse = _grid(0.0, radius, coarse_step, radius)
+        centre = _best(loss_landscape(loss, coarse, coarse), coarse, coarse, np.zeros(2))[0]
+        reach = coarse_step
+    else:
+        reach = radius
+    grid_u = _grid(centre[0], reach, step, radius)
+    grid_v = _grid(centre[1], reach, step, radius)
+    landscape = loss_landscape(loss, grid_u, grid_v)
+    start, best_loss = _best(landscape, grid_u, grid_v, centre)
+    spread = float(landscape.max() - landscape.min())
+    if not refine or spread == 0.0:
+        return PatchResult(start, best_loss, landscape, grid_u, grid_v, 0)
+    bounds = [(max(c - step, -radius), min(c + step, radius)) for c in start]
+    # Scale the objective to O(1) so that the stopping rule does not depend on the loss's units.
+    result = minimize(
+        lambda flow: tuple(part / spread for part in loss(flow)), start, jac=True, method="L-BFGS-B",
+        bounds=bounds, options={"ftol": REFINE_FTOL, "gtol": REFINE_GTOL, "maxiter": REFINE_MAX_ITERATIONS},
+    )
+    refined_loss = float(result.fun) * spread
+    if refined_loss < best_loss:
+        return PatchResult(np.asarray(result.x, dtype=np.float64), refined_loss, landscape, grid_u, grid_v, int(result.nit))
+    return PatchResult(start, best_loss, landscape, grid_u, grid_v, int(result.nit))
+
+
+def _positive(label: str, value: float) -> float:
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{label} must be a positive flow in px per dt, got {value!r}")
+    return float(value)
+
+
+def _grid(centre: float, reach: float, step: float, radius: float) -> np.ndarray:
+    """``centre + step * k`` for integers ``|step * k| <= reach``, inside ``[-radius, radius]``."""
+    half = int(np.floor(reach / step + 1e-9))
+    grid = centre + step * np.arange(-half, half + 1, dtype=np.float64)
+    return grid[np.abs(grid) <= radius + 1e-9 * step]
+
+
+def _best(landscape: np.ndarray, grid_u: np.ndarray, grid_v: np.ndarray, centre: np.ndarray):
+    """Grid flow of least loss (ties: the one nearest ``centre``) and its loss."""
     if not np.all(np.isfinite(landscape)):
-        raise ValueError(f"loss {getattr(loss, 'name', loss)!r} gave non-finite values on the grid")
-    gv, gu = np.meshgrid(grid, grid, indexing="ij")
-    ties = landscape == landscape.min()
-    best = np.flatnonzero(ties)[np.argmin((gu**2 + gv**2)[ties])]
-    start = np.array([gu.flat[best], gv.flat[best]])
-    best_loss = float(landscape.flat[best])
-    if not refine:
-        return PatchResult(start, best_loss, landscape, grid, grid.copy(), 0)
-    bounds = [(max(c - grid_step, -search_radius), min(c + grid_step, search_radius)) for c in start]
-    result = minimize(loss, start, jac=True, method="L-BFGS-B", bounds=bounds)
-    if result.fun < best_loss:
-        return PatchResult(np.asarray(result.x, dtype=np.float64), float(result.fun), landscape, grid, grid.copy(), int(result.nit))
-    return PatchResult(start, best_loss, landscape, grid, grid.copy(), int(result.nit))
+        raise ValueError(f"the loss gave {np.count_nonzero(~np.isfinite(landscape))} non-finite values on the grid")
+    gv, gu = np.meshgrid(grid_v, grid_u, indexing="ij")
+    ties = np.flatnonzero(landscape == landscape.min())
+    distance = (gu.flat[ties] - centre[0]) ** 2 + (gv.flat[ties] - centre[1]) ** 2
+    best = ties[np.argmin(distance)]
+    return np.array([gu.flat[best], gv.flat[best]]), float(landscape.flat[best])

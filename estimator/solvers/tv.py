@@ -32,6 +32,7 @@ import numpy as np
 
 __all__ = [
     "GRADIENT_NORM_SQUARED",
+    "band_count",
     "divergence",
     "forward_gradient",
     "masked_downsample",
@@ -73,30 +74,53 @@ def _divergence_of(px_here, px_left, py_here, py_up, x, y, w, h):
     return d
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _dual_ascent_kernel(u_bar, p, sigma, radius):
-    """``p <- proj_{|.| <= radius}(p + sigma grad u_bar)`` per pixel and component, in place."""
+@numba.njit(cache=True, nogil=True)
+def _dual_ascent_row(u_bar, p, y, sigma, radius):
+    """Row ``y`` of :func:`_dual_ascent_kernel` (a serial loop, which numba vectorises better than a prange body)."""
     h, w, n_comp = u_bar.shape
-    for y in numba.prange(h):
-        for x in range(w):
-            for c in range(n_comp):
-                gx = u_bar[y, x + 1, c] - u_bar[y, x, c] if x < w - 1 else 0.0
-                gy = u_bar[y + 1, x, c] - u_bar[y, x, c] if y < h - 1 else 0.0
-                q0 = p[y, x, c, 0] + sigma * gx
-                q1 = p[y, x, c, 1] + sigma * gy
-                shrink = radius / max(math.sqrt(q0 * q0 + q1 * q1), radius)
-                p[y, x, c, 0] = q0 * shrink
-                p[y, x, c, 1] = q1 * shrink
+    radius_squared = radius * radius
+    y_next = y + 1 if y + 1 < h else h - 1
+    for x in range(w):
+        x_next = x + 1 if x + 1 < w else w - 1
+        for c in range(n_comp):
+            q0 = p[y, x, c, 0] + sigma * (u_bar[y, x_next, c] - u_bar[y, x, c])
+            q1 = p[y, x, c, 1] + sigma * (u_bar[y_next, x, c] - u_bar[y, x, c])
+            norm_squared = q0 * q0 + q1 * q1
+            if norm_squared > radius_squared:
+                shrink = radius / math.sqrt(norm_squared)
+                q0 *= shrink
+                q1 *= shrink
+            p[y, x, c, 0] = q0
+            p[y, x, c, 1] = q1
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _dual_ascent_kernel(u_bar, p, sigma, radius, n_bands):
+    """``p <- proj_{|.| <= radius}(p + sigma grad u_bar)`` per pixel and component, in place.
+
+    The forward difference across the last column (row) is zero: the
+    neighbour index is clamped to the pixel itself there. Each row writes
+    only itself, so the parallel loop is deterministic. It runs over one
+    band of rows per thread: a ``prange`` over single rows costs numba more
+    in scheduling than the rows themselves on small images (``n_bands``:
+    see :func:`band_count`; the result does not depend on it).
+    """
+    h = u_bar.shape[0]
+    for band in numba.prange(n_bands):
+        for y in range(band * h // n_bands, (band + 1) * h // n_bands):
+            _dual_ascent_row(u_bar, p, y, sigma, radius)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _gradient_kernel(u, out):
     h, w, n_comp = u.shape
     for y in numba.prange(h):
+        y_next = y + 1 if y + 1 < h else h - 1
         for x in range(w):
+            x_next = x + 1 if x + 1 < w else w - 1
             for c in range(n_comp):
-                out[y, x, c, 0] = u[y, x + 1, c] - u[y, x, c] if x < w - 1 else 0.0
-                out[y, x, c, 1] = u[y + 1, x, c] - u[y, x, c] if y < h - 1 else 0.0
+                out[y, x, c, 0] = u[y, x_next, c] - u[y, x, c]
+                out[y, x, c, 1] = u[y_next, x, c] - u[y, x, c]
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -170,6 +194,11 @@ def _upsample_flow_kernel(coarse, scale, out):
 
 
 # --------------------------------------------------------------------------- wrappers
+
+
+def band_count() -> int:
+    """Bands of rows for the parallel kernels: one per numba thread."""
+    return max(1, numba.get_num_threads())
 
 
 def _as_flow(flow: np.ndarray, name: str = "flow") -> np.ndarray:
@@ -285,8 +314,9 @@ def tv_denoise(
     step = 1.0 / math.sqrt(GRADIENT_NORM_SQUARED)
     u = f.copy()
     u_bar = f.copy()
+    n_bands = band_count()
     for _ in range(int(n_iterations)):
-        _dual_ascent_kernel(u_bar, p, step, float(weight))
+        _dual_ascent_kernel(u_bar, p, step, float(weight), n_bands)
         _rof_primal_kernel(u, u_bar, p, f, step, 1.0)
     return u, p
 

@@ -122,6 +122,20 @@ def _coverage_range(lo, hi, cover, hinv, border, ss):
             hi[j, i] = a_max
 
 
+@numba.njit(cache=True, parallel=True)
+def _box_mean(buf, ss, out):
+    """Mean of each ``ss x ss`` block of ``buf`` into ``out`` (the pixel it samples)."""
+    h, w = out.shape
+    norm = 1.0 / (ss * ss)
+    for j in numba.prange(h):
+        for i in range(w):
+            acc = 0.0
+            for sj in range(ss):
+                for si in range(ss):
+                    acc += buf[j * ss + sj, i * ss + si]
+            out[j, i] = acc * norm
+
+
 class PlanarRenderer:
     """Renders a :class:`~tsmsim.scene.scene.Scene` of planar layers.
 
@@ -160,11 +174,11 @@ class PlanarRenderer:
         for layer, intensity, alpha, has_alpha, _ in self._layers:
             hinv = np.linalg.inv(layer.motion.homography(float(t)))
             _composite(buf, intensity, alpha, has_alpha, hinv, _BORDER_CODES[layer.border], self.supersampling)
-        ss = self.supersampling
-        if ss == 1:
+        if self.supersampling == 1:
             return buf.copy()
-        h, w = self.shape
-        return buf.reshape(h, ss, w, ss).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
+        out = np.empty(self.shape, np.float32)
+        _box_mean(buf, self.supersampling, out)
+        return out
 
     def coverage(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Least and greatest alpha of each layer over each pixel's samples.

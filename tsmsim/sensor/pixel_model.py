@@ -195,7 +195,9 @@ class PixelModel:
         self._reference = np.zeros(shape)
         self._last_event_time = np.full(shape, -np.inf)
         self._time: float | None = None
-        self._active = np.empty(self._width, np.int64)
+        self._row_active = np.empty(self._width, np.int64)
+        self._row_reference = np.empty(self._width, np.float64)
+        self._row_last_event = np.empty(self._width, np.float64)
         capacity = self._height * self._width
         self._buffers = [
             np.empty(capacity, COORD_DTYPE), np.empty(capacity, COORD_DTYPE),
@@ -310,18 +312,24 @@ class PixelModel:
 
     def _advance(self, t: float) -> Events:
         t_prev = self._time
+        n = self._run_kernel(t)
+        x, y, times, polarity = _sort_by_time(*(b[:n] for b in self._buffers), t_prev, t)
+        return Events(x, y, times, polarity, self._width, self._height)
+
+    def _run_kernel(self, t: float) -> int:
+        """Advance the state to ``t`` (log_next already loaded); the unsorted events are in ``self._buffers[:n]``."""
+        t_prev = self._time
         noise_offsets, noise_t, noise_p = self._draw_noise(t_prev, t)
-        leak_dt = self._config.leak_rate * (t - t_prev)
-        refractory = self._config.refractory_period
         n, *self._buffers = _step_kernel(
             self._log_prev, self._log_next, self._reference, self._last_event_time,
-            self._threshold_pos, self._threshold_neg, t_prev, t, leak_dt, refractory,
-            noise_offsets, noise_t, noise_p, self._active, *self._buffers,
+            self._threshold_pos, self._threshold_neg,
+            t_prev, t, self._config.leak_rate * (t - t_prev), self._config.refractory_period,
+            noise_offsets, noise_t, noise_p,
+            self._row_active, self._row_reference, self._row_last_event, *self._buffers,
         )
         self._log_prev, self._log_next = self._log_next, self._log_prev
         self._time = t
-        x, y, times, polarity = _sort_by_time(*(b[:n] for b in self._buffers), t_prev, t)
-        return Events(x, y, times, polarity, self._width, self._height)
+        return n
 
     def _draw_noise(self, t_prev: float, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Shot noise of one interval, sorted by (pixel, time), with per-pixel offsets."""
@@ -376,126 +384,150 @@ def _check_nonnegative(image: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must hold intensities >= 0, got {image[y, x]!r} at (y={y}, x={x})")
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _pixel_events(
-    l0, l1, ref, cp, cm, drift, t_prev, t_first, t_now, t_last, refractory,
-    noise_t, noise_p, j0, j1, out_t, out_p, k0,
-):
-    """Events of one pixel over ``(t_prev, t_now]``, in time order.
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
 
-    The reference drifts down by ``drift`` over the interval; that is the
-    same as the log intensity ending ``drift`` higher against a fixed
-    reference. Crossings are merged with the pixel's noise times
-    ``noise_t[j0:j1]`` (sorted) and filtered by the refractory period. Event
-    ``i`` goes to ``out_t[k0 + i]``, ``out_p[k0 + i]`` while that fits.
-    Returns ``(count, reference at t_now, last event time)``; nothing else
-    is changed, so a pixel whose events did not fit can be redone.
+
+@numba.njit(inline="always", **_JIT)
+def _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now):
+    """When the linear log intensity from ``l0`` at ``t_prev`` reaches ``level``, kept in ``(t_prev, t_now]``."""
+    return min(max(t_prev + (level - l0) * time_per_log, t_first), t_now)
+
+
+@numba.njit(inline="always", **_JIT)
+def _emit(t_event, polarity, t_last, refractory, n, out_t, out_p):
+    """Emit an event unless it falls in the refractory period; returns ``(n, t_last)``.
+
+    Writes only while ``n`` is inside the buffers, so the caller can count
+    past their end and retry with larger ones.
     """
-    l1_eff = l1 + drift
-    if l1_eff > l0:
-        direction, step = 1, cp
-    elif l1_eff < l0:
-        direction, step = -1, -cm
-    else:
-        direction, step = 0, 0.0
+    if t_event - t_last < refractory:
+        return n, t_last
+    if n < out_t.shape[0]:
+        out_t[n] = t_event
+        out_p[n] = polarity
+    return n + 1, t_event
+
+
+@numba.njit(**_JIT)
+def _noisy_pixel_events(
+    l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last, refractory,
+    noise_t, noise_p, j0, j1, n, out_t, out_p,
+):
+    """Events of a pixel with noise events ``noise_t[j0:j1]`` (sorted) in the interval.
+
+    Crossings and noise events are merged in time order (a crossing first on
+    a tie) before the refractory filter; noise does not move the reference.
+    Returns ``(n, reference, t_last)``.
+    """
+    time_per_log = (t_now - t_prev) / (l1_eff - l0)
     level = ref + step
-    crossing = direction != 0 and (level - l1_eff) * direction <= 0
-    if not crossing and j0 == j1:
-        return 0, ref - drift, t_last
-    time_per_log = (t_now - t_prev) / (l1_eff - l0) if direction != 0 else 0.0
-    crossing_t = min(max(t_prev + (level - l0) * time_per_log, t_first), t_now)
-    capacity = out_t.shape[0]
-    count = 0
+    crossing_t = np.inf
+    if direction != 0 and (level - l1_eff) * direction <= 0:
+        crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
     j = j0
-    while crossing or j < j1:
-        if crossing and (j >= j1 or crossing_t <= noise_t[j]):
-            candidate_t = crossing_t
-            candidate_p = direction
+    noise_next = noise_t[j] if j < j1 else np.inf
+    while min(crossing_t, noise_next) < np.inf:
+        if crossing_t <= noise_next:
+            n, t_last = _emit(crossing_t, direction, t_last, refractory, n, out_t, out_p)
             ref = level
             level = ref + step
-            crossing = (level - l1_eff) * direction <= 0
-            crossing_t = min(max(t_prev + (level - l0) * time_per_log, t_first), t_now)
+            crossing_t = np.inf
+            if (level - l1_eff) * direction <= 0:
+                crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
         else:
-            candidate_t = noise_t[j]
-            candidate_p = noise_p[j]
+            n, t_last = _emit(noise_next, noise_p[j], t_last, refractory, n, out_t, out_p)
             j += 1
-        if candidate_t - t_last >= refractory:
-            if k0 + count < capacity:
-                out_t[k0 + count] = candidate_t
-                out_p[k0 + count] = candidate_p
-            count += 1
-            t_last = candidate_t
-    return count, ref - drift, t_last
+            noise_next = noise_t[j] if j < j1 else np.inf
+    return n, ref, t_last
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_JIT)
 def _grow(buffer, needed):
     grown = np.empty(max(2 * buffer.shape[0], needed), buffer.dtype)
     grown[: buffer.shape[0]] = buffer
     return grown
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_JIT)
 def _step_kernel(
     log_prev, log_next, reference, last_event_time, threshold_pos, threshold_neg,
     t_prev, t_now, leak_dt, refractory, noise_offsets, noise_t, noise_p,
-    active, out_x, out_y, out_t, out_p,
+    row_active, row_reference, row_last_event, out_x, out_y, out_t, out_p,
 ):
-    """Advance every pixel from ``t_prev`` to ``t_now``; one serial pass, row by row.
+    """Advance every pixel from ``t_prev`` to ``t_now``: one serial pass, row by row.
 
-    For each row, a branch-free scan collects the pixels that cross a
-    threshold or have noise (the others only drift with the leak), then
-    those pixels' events are written in pixel order, each pixel's in time
-    order. Updates ``reference`` and ``last_event_time`` in place. The
-    output buffers grow when full; returns ``(n, out_x, out_y, out_t,
-    out_p)`` with the events in ``[:n]``.
+    The reference drifts down by ``C+ * leak_dt`` over the interval, which is
+    the same as the log intensity ending that much higher against a fixed
+    reference. For each row, a branch-free scan finds the pixels that cross
+    a threshold or have noise; the others only drift. Then the events of
+    those pixels are written in pixel order, each pixel's in time order, and
+    the row's new state is committed. If the buffers fill up, the row is
+    redone with larger ones (the state is committed only after), so the
+    output never depends on the buffer size. Returns ``(n, out_x, out_y,
+    out_t, out_p)``, the events in ``[:n]`` of the (possibly new) buffers.
     """
     height, width = log_prev.shape
     t_first = np.nextafter(t_prev, np.inf)
+    has_noise = noise_t.shape[0] > 0
     n = 0
     for y in range(height):
         n_active = 0
-        row = y * width
         for x in range(width):
             cp = threshold_pos[y, x]
             drift = cp * leak_dt
             ref = reference[y, x]
             l1_eff = log_next[y, x] + drift
-            is_active = (
-                (ref + cp <= l1_eff)
-                | (ref - threshold_neg[y, x] >= l1_eff)
-                | (noise_offsets[row + x + 1] > noise_offsets[row + x])
-            )
-            active[n_active] = x
+            is_active = (ref + cp <= l1_eff) | (ref - threshold_neg[y, x] >= l1_eff)
+            if has_noise:
+                is_active |= noise_offsets[y * width + x + 1] > noise_offsets[y * width + x]
+            row_active[n_active] = x
             n_active += is_active
-            reference[y, x] = ref if is_active else ref - drift
+            row_reference[x] = ref - drift
+        n_row_start = n
+        while True:
+            n = n_row_start
+            for a in range(n_active):
+                x = row_active[a]
+                cp = threshold_pos[y, x]
+                drift = cp * leak_dt
+                l0 = log_prev[y, x]
+                l1_eff = log_next[y, x] + drift
+                ref = reference[y, x]
+                t_last = last_event_time[y, x]
+                direction, step = (1, cp) if l1_eff > l0 else (-1, -threshold_neg[y, x])
+                n_pixel_start = n
+                j0, j1 = noise_offsets[y * width + x], noise_offsets[y * width + x + 1]
+                if j0 == j1 and l1_eff != l0:
+                    time_per_log = (t_now - t_prev) / (l1_eff - l0)
+                    level = ref + step
+                    while (level - l1_eff) * direction <= 0:
+                        crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
+                        n, t_last = _emit(crossing_t, direction, t_last, refractory, n, out_t, out_p)
+                        ref = level
+                        level = ref + step
+                else:
+                    direction = 0 if l1_eff == l0 else direction
+                    n, ref, t_last = _noisy_pixel_events(
+                        l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last,
+                        refractory, noise_t, noise_p, j0, j1, n, out_t, out_p,
+                    )
+                row_reference[x] = ref - drift
+                row_last_event[a] = t_last
+                for e in range(n_pixel_start, min(n, out_t.shape[0])):
+                    out_x[e] = x
+                    out_y[e] = y
+            if n <= out_t.shape[0]:
+                break
+            out_x, out_y = _grow(out_x, n), _grow(out_y, n)
+            out_t, out_p = _grow(out_t, n), _grow(out_p, n)
+        for x in range(width):
+            reference[y, x] = row_reference[x]
         for a in range(n_active):
-            x = active[a]
-            i = row + x
-            cp = threshold_pos[y, x]
-            l0, l1, ref, cm = log_prev[y, x], log_next[y, x], reference[y, x], threshold_neg[y, x]
-            t_last, j0, j1 = last_event_time[y, x], noise_offsets[i], noise_offsets[i + 1]
-            count, ref_new, t_last_new = _pixel_events(
-                l0, l1, ref, cp, cm, cp * leak_dt, t_prev, t_first, t_now, t_last, refractory,
-                noise_t, noise_p, j0, j1, out_t, out_p, n,
-            )
-            if n + count > out_t.shape[0]:
-                out_x, out_y = _grow(out_x, n + count), _grow(out_y, n + count)
-                out_t, out_p = _grow(out_t, n + count), _grow(out_p, n + count)
-                count, ref_new, t_last_new = _pixel_events(
-                    l0, l1, ref, cp, cm, cp * leak_dt, t_prev, t_first, t_now, t_last, refractory,
-                    noise_t, noise_p, j0, j1, out_t, out_p, n,
-                )
-            reference[y, x] = ref_new
-            last_event_time[y, x] = t_last_new
-            for e in range(n, n + count):
-                out_x[e] = x
-                out_y[e] = y
-            n += count
+            last_event_time[y, row_active[a]] = row_last_event[a]
     return n, out_x, out_y, out_t, out_p
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**_JIT)
 def _sort_by_time(x, y, t, p, t_start, t_end):
     """Stable sort of events by time, all in ``(t_start, t_end]``.
 

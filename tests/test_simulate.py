@@ -1,0 +1,105 @@
+"""Scene -> events end to end: silence, determinism, sampling bound, streaming."""
+
+import numpy as np
+import pytest
+
+from tsmsim.events import Events
+from tsmsim.groundtruth import layer_displacement
+from tsmsim.io import read_events, read_ground_truth, read_scene_toml
+from tsmsim.scene import load_scene, scene_from_dict
+from tsmsim.sensor import SamplingConfig, SensorConfig
+from tsmsim.simulate import simulate, simulate_chunks
+
+STATIC = {
+    "duration": 0.05,
+    "camera": {"width": 64, "height": 48},
+    "background": {"texture": {"kind": "photo", "name": "brick"}},
+    "foreground": [{"origin": [10.0, 10.0], "texture": {"kind": "uniform", "width": 20, "height": 10}}],
+}
+
+
+def _small(name: str):
+    """A bundled scene shortened to 30 ms, to keep the tests fast."""
+    import dataclasses
+
+    scene = load_scene(name)
+    return dataclasses.replace(scene, duration=0.03)
+
+
+def test_static_scene_without_noise_gives_no_events():
+    result = simulate(scene_from_dict(STATIC))
+    assert len(result.events) == 0
+    assert len(result.render_times) > 10
+
+
+def test_same_seed_gives_identical_events_and_another_seed_differs():
+    scene = _small("rectangle")
+    sensor = SensorConfig(threshold_mismatch=0.03, shot_noise_rate=20.0, leak_rate=1.0, refractory_period=1e-4)
+    a = simulate(scene, sensor, seed=7).events
+    b = simulate(scene, sensor, seed=7).events
+    c = simulate(scene, sensor, seed=8).events
+    assert len(a) > 1000
+    for field in ("x", "y", "t", "p"):
+        assert getattr(a, field).tobytes() == getattr(b, field).tobytes()
+    assert a != c
+
+
+@pytest.mark.parametrize("name", ["rectangle", "speed_change", "zoom", "objects"])
+def test_adaptive_sampling_keeps_every_pixel_within_lambda(name):
+    scene = _small(name)
+    lam = 0.4
+    times = simulate(scene, sampling=SamplingConfig(max_displacement=lam, min_rate=200.0)).render_times
+    assert np.all(np.diff(times) > 0) and times[0] == 0.0 and times[-1] == pytest.approx(scene.duration)
+    h, w = scene.shape
+    ys, xs = np.mgrid[0:h:4, 0:w:4].astype(float)
+    pts = np.stack([xs, ys, np.ones_like(xs)], -1).reshape(-1, 3)
+    worst = 0.0
+    for t0, t1 in zip(times[:-1], times[1:]):
+        for layer in scene.layers:
+            d, front = layer_displacement(layer.motion, t0, t1, pts)
+            worst = max(worst, float(np.hypot(d[front, 0], d[front, 1]).max()))
+    assert worst <= lam * (1 + 1e-9)
+    assert worst > 0.5 * lam  # the bound is used, not oversampled by orders of magnitude
+
+
+def test_events_are_time_sorted_in_the_window_with_both_polarities():
+    scene = _small("checkerboard")
+    ev = simulate(scene).events
+    ev.validate()
+    assert ev.t[0] > 0 and ev.t[-1] <= scene.duration
+    assert set(np.unique(ev.p)) == {-1, 1}
+
+
+def test_rectangle_fires_only_along_its_path():
+    scene = _small("rectangle")
+    ev = simulate(scene).events
+    # The rectangle spans x 130..209, y 120..169 at t=0 and moves by (12, -6) px in 30 ms.
+    assert ev.x.min() >= 129 and ev.x.max() <= 222
+    assert ev.y.min() >= 113 and ev.y.max() <= 170
+    on_leading_edge = (ev.x > 210) & (ev.y > 125) & (ev.y < 160)
+    assert np.all(ev.p[on_leading_edge] == 1)  # bright rectangle arriving over dark background
+
+
+def test_streamed_chunks_equal_the_in_memory_run(monkeypatch):
+    import tsmsim.simulate as sim
+
+    scene = _small("objects")
+    whole = simulate(scene).events
+    monkeypatch.setattr(sim, "CHUNK_EVENTS", 1000)
+    chunks = list(simulate_chunks(scene))
+    assert len(chunks) > 3
+    assert Events.concatenate(chunks, scene.camera.width, scene.camera.height) == whole
+
+
+def test_cli_simulation_writes_a_self_describing_file(tmp_path):
+    from tsmsim.cli import main
+
+    out = tmp_path / "rect.h5"
+    assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.02"]) == 0
+    events = read_events(out)
+    assert len(events) > 1000 and events.t.max() <= 0.02
+    gt = read_ground_truth(out)
+    assert gt.times.tolist() == pytest.approx([0.0, 0.01, 0.02])
+    assert gt.intervals.tolist() == pytest.approx([[0.0, 0.005], [0.01, 0.015]])
+    np.testing.assert_allclose(gt.displacement[0][140, 150], [2.0, -1.0], atol=1e-6)
+    assert 'name = "rectangle"' in read_scene_toml(out)
