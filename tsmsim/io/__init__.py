@@ -38,7 +38,7 @@ import numpy as np
 
 from tsmsim.events import COORD_DTYPE, Events
 from tsmsim.groundtruth import GroundTruth
-from tsmsim.io import hdf5, npz, text
+from tsmsim.io import hdf5, npz, recordings, text
 from tsmsim.io._atomic import AtomicTarget
 
 __all__ = [
@@ -46,8 +46,11 @@ __all__ = [
     "read_scene_toml", "write_events",
 ]
 
-FORMATS: dict[str, ModuleType] = {".h5": hdf5, ".hdf5": hdf5, ".npz": npz, ".txt": text}
-"""File suffix -> format module."""
+FORMATS: dict[str, ModuleType] = {
+    ".h5": hdf5, ".hdf5": hdf5, ".npz": npz, ".txt": text,
+    **{suffix: recordings for suffix in recordings.SUFFIXES},
+}
+"""File suffix -> format module (the real-sensor formats of :mod:`tsmsim.io.recordings` are read-only)."""
 
 _MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
 
@@ -127,6 +130,9 @@ class EventFileWriter:
     def __init__(self, path: str | os.PathLike, width: int, height: int,
                  scene_toml: str | None = None, metadata: dict | None = None) -> None:
         self._format = _format_of(path)
+        if getattr(self._format, "READ_ONLY", False):
+            raise ValueError(f"{os.fspath(path)!r}: {Path(path).suffix} files can be read but not written; "
+                             f"write .h5, .npz or .txt")
         for name, side in (("width", width), ("height", height)):
             if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= _MAX_SENSOR_SIDE:
                 raise ValueError(f"{name} must be an integer in 1..{_MAX_SENSOR_SIDE}, got {side!r}")
@@ -311,7 +317,8 @@ def _check_range(path: Path, name: str, values: np.ndarray, low: int, high: int)
 
 
 def read_events(path: str | os.PathLike) -> Events:
-    """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file.
+    """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file, or of a
+    real sensor's ``.es``, ``.raw`` (EVT), ``.dat`` or ``.aedat4`` recording.
 
     HDF5 files are read in the DSEC layout: times from ``events/t_seconds``
     when present (tsmsim files), else ``(events/t + t_offset) / 1e6``; a file

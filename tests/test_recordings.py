@@ -1,0 +1,32 @@
+"""Real recordings (../shared/data/real): read through faery with the right size, count and span."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tsmsim.io import EventFileWriter, read_events, read_ground_truth
+
+REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
+
+pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real recordings not found at {REAL}")
+
+
+@pytest.mark.parametrize(
+    "name, size, count, span",
+    [("dvs.es", (320, 240), 473_225, 0.999), ("evt2.raw", (640, 480), 521_252, 0.0959)],
+)
+def test_real_recording_matches_its_published_description(name, size, count, span):
+    events = read_events(REAL / name)
+    assert (events.width, events.height) == size
+    assert len(events) == count
+    assert events.t[-1] - events.t[0] == pytest.approx(span, abs=1e-3)
+    events.validate()
+    assert 0.2 < np.mean(events.p > 0) < 0.8
+    assert read_ground_truth(REAL / name) is None
+
+
+def test_real_formats_are_read_only(tmp_path):
+    with pytest.raises(ValueError, match="can be read but not written"):
+        EventFileWriter(tmp_path / "out.es", 320, 240)
+    assert not list(tmp_path.iterdir())
