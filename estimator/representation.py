@@ -15,6 +15,7 @@ single place that warps and blurs; the variance loss builds on them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -168,11 +169,15 @@ def as_flow(flow: Any, shape: tuple[int, int]) -> np.ndarray:
     np.ndarray
         The flow as a float64 C-contiguous array of the same shape.
     """
-    h, w = _check_shape(shape)
     arr = np.ascontiguousarray(flow, dtype=np.float64)
-    if arr.shape not in ((2,), (h, w, 2)):
-        raise ValueError(f"flow must have shape (2,) or {(h, w, 2)} (px per dt, [..., 0] = x), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if arr.shape == (2,):
+        finite = math.isfinite(arr[0]) and math.isfinite(arr[1])  # faster than numpy on two numbers
+    else:
+        h, w = _check_shape(shape)
+        if arr.shape != (h, w, 2):
+            raise ValueError(f"flow must have shape (2,) or {(h, w, 2)} (px per dt, [..., 0] = x), got {arr.shape}")
+        finite = bool(np.all(np.isfinite(arr)))
+    if not finite:
         raise ValueError(f"flow must be finite, got {np.count_nonzero(~np.isfinite(arr))} non-finite values")
     return arr
 
@@ -295,18 +300,23 @@ def vote_kernel(x, y, t, t_ref, dt, flow_x, flow_y, image):
 
 @numba.njit(cache=True, nogil=True)
 def blur_kernel(image, taps, scratch, out):
-    """Separable blur of ``image`` (H, W) with symmetric ``taps``, zero padding, into ``out``."""
+    """Separable blur of ``image`` (H, W) with symmetric ``taps``, zero padding, into ``out``.
+
+    Each pass adds one tap at a time over contiguous rows, so the inner loops vectorise.
+    """
     h, w = image.shape
     radius = taps.shape[0] // 2
+    scratch[:, :] = 0.0
     for j in range(h):
-        for i in range(w):
-            acc = 0.0
-            for d in range(max(-radius, -i), min(radius, w - 1 - i) + 1):
-                acc += taps[d + radius] * image[j, i + d]
-            scratch[j, i] = acc
+        for d in range(taps.shape[0]):
+            shift = d - radius
+            tap = taps[d]
+            for i in range(max(0, -shift), min(w, w - shift)):
+                scratch[j, i] += tap * image[j, i + shift]
+    out[:, :] = 0.0
     for j in range(h):
-        for i in range(w):
-            acc = 0.0
-            for d in range(max(-radius, -j), min(radius, h - 1 - j) + 1):
-                acc += taps[d + radius] * scratch[j + d, i]
-            out[j, i] = acc
+        for d in range(max(0, radius - j), min(taps.shape[0], h + radius - j)):
+            source = j + d - radius
+            tap = taps[d]
+            for i in range(w):
+                out[j, i] += tap * scratch[source, i]

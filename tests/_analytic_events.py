@@ -52,9 +52,9 @@ def _inside_interval(coord: np.ndarray, lo: float, hi: float, speed: float):
 
 def translating_rectangle(
     shape: tuple[int, int], corners: tuple[float, float, float, float],
-    velocity: tuple[float, float], t_start: float, t_end: float,
+    velocity: tuple[float, float], t_start: float, t_end: float, t_corners: float = 0.0,
 ) -> EventArrays:
-    """Events of a bright rectangle ``[x0, x1) x [y0, y1)`` (at t = 0) moving at ``velocity`` px/s.
+    """Events of a bright rectangle ``[x0, x1) x [y0, y1)`` at ``t_corners``, moving at ``velocity`` px/s.
 
     Each pixel centre is inside during one interval: +1 when it enters, -1
     when it leaves. Events with ``t_start < t <= t_end``, sorted by time.
@@ -65,7 +65,8 @@ def translating_rectangle(
     xs, ys = xx.ravel(), yy.ravel()
     enter_x, leave_x = _inside_interval(xs.astype(np.float64), x0, x1, velocity[0])
     enter_y, leave_y = _inside_interval(ys.astype(np.float64), y0, y1, velocity[1])
-    enter, leave = np.maximum(enter_x, enter_y), np.minimum(leave_x, leave_y)
+    enter = np.maximum(enter_x, enter_y) + t_corners
+    leave = np.minimum(leave_x, leave_y) + t_corners
     ever = enter < leave
     out = [], [], [], []
     for times, polarity in ((enter, 1), (leave, -1)):

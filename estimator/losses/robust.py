@@ -21,8 +21,10 @@ residual that matters and still has a derivative at 0. ``"charbonnier"`` has
 the same form with ``CHARBONNIER_EPS`` = 1 ms: quadratic for residuals below
 a millisecond, linear above, a smoother landscape for quasi-Newton solvers.
 
-The formulas live once, in the numba function :func:`rho_and_derivative`,
-which the loss kernels call; :class:`Rho` evaluates them on arrays.
+Each formula is written once, in a small inline numba function; the loss
+kernels reach them through :func:`rho_and_derivative` (one residual) and
+:func:`sum_rho_of_difference` (a row of residuals, vectorised), and
+:class:`Rho` evaluates them on arrays.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ import numba
 import numpy as np
 
 __all__ = [
-    "CHARBONNIER_EPS", "L1_EPS", "RHOS", "Rho", "available_rhos", "get_rho", "rho_and_derivative",
+    "CHARBONNIER_EPS", "L1_EPS", "RHOS", "SUM_FASTMATH", "Rho", "available_rhos", "get_rho", "rho_and_derivative",
+    "sum_rho_of_difference",
 ]
 
 L1_EPS = 1e-5
@@ -46,19 +49,46 @@ _KIND_SMOOTH_ABS = 0
 _KIND_HALF_SQUARE = 1
 
 
+SUM_FASTMATH = {"reassoc", "nsz", "contract"}
+"""numba fastmath flags of kernels that sum over pixels: they let the sums vectorise
+(reassociation), and leave out "nnan" so that NaN (undefined) terms are still caught.
+Inlined helpers run under their caller's flags, so callers use these too."""
+
+
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _smooth_abs(r, eps):
+    root = np.sqrt(r * r + eps * eps)
+    return root - eps, r / root
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _half_square(r):
+    return 0.5 * r * r, r
+
+
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def rho_and_derivative(kind, eps, r):
-    """Penalty and its derivative at residual ``r`` (seconds), for a kernel code ``kind``.
+    """Penalty and its derivative at residual ``r`` (seconds), for a kernel code ``kind``."""
+    if kind == _KIND_HALF_SQUARE:
+        return _half_square(r)
+    return _smooth_abs(r, eps)
 
-    Branch-free (both forms are computed and one selected) so that loops
-    over pixels vectorise; with ``error_model="numpy"`` the unused ``r / root``
-    of ``"l2"`` at ``r = 0`` is a harmless NaN, never an exception.
+
+@numba.njit(cache=True, nogil=True, inline="always", fastmath=SUM_FASTMATH, error_model="numpy")
+def sum_rho_of_difference(kind, eps, a, b):
+    """Sum of rho(a - b) over the entries where ``a - b`` is not NaN, and their number (float).
+
+    ``a`` and ``b`` are 1-D rows of equal length (slices: the loop then
+    sees unit strides and vectorises).
     """
-    root = np.sqrt(r * r + eps * eps)
-    smooth = kind == _KIND_SMOOTH_ABS
-    value = (root - eps) if smooth else 0.5 * r * r
-    derivative = (r / root) if smooth else r
-    return value, derivative
+    total = 0.0
+    terms = 0.0
+    for i in range(b.shape[0]):
+        r = a[i] - b[i]
+        defined = r == r
+        total += rho_and_derivative(kind, eps, r)[0] if defined else 0.0
+        terms += 1.0 if defined else 0.0
+    return total, terms
 
 
 @numba.njit(cache=True, nogil=True)

@@ -8,9 +8,11 @@ to their own reference time) and a flow ``u`` in px per ``dt``,
 with ``S'_p`` sampled bilinearly. A term ``(p, x)`` takes part when
 
 * ``S_p(x)`` is defined, and
-* with ``(X, Y) = x + u(x)``, ``i0 = floor(X)``, ``j0 = floor(Y)``, all four
-  neighbours ``S'_p[j0 + {0, 1}, i0 + {0, 1}]`` lie in the image and are
-  defined -- even a neighbour whose bilinear weight is zero.
+* with the cell ``(i0, j0) = x + (floor(u), floor(v))`` and the bilinear
+  weights from the fractions ``u - floor(u)``, ``v - floor(v)`` (so the cell
+  follows the flow alone, the same for every pixel of a single flow), all
+  four neighbours ``S'_p[j0 + {0, 1}, i0 + {0, 1}]`` lie in the image and
+  are defined -- even a neighbour whose bilinear weight is zero.
 
 Within one pixel cell of ``x + u(x)`` the set of terms is fixed and every term
 is a smooth function of ``u``, so ``L`` is smooth there and finite everywhere;
@@ -33,7 +35,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from estimator.losses.robust import get_rho, rho_and_derivative
+from estimator.losses.robust import SUM_FASTMATH, get_rho, rho_and_derivative, sum_rho_of_difference
 from estimator.representation import TimeSurfaces, as_flow
 
 __all__ = ["SurfaceMatchingLoss", "surface_matching_loss"]
@@ -84,7 +86,7 @@ class SurfaceMatchingLoss:
         if u.ndim == 1:
             grad = np.zeros(2)
             value, terms = _single_flow_kernel(
-                self._surface, self._shifted, u[0], u[1], self.rho.kind, self.rho.eps, True, grad,
+                self._surface, self._shifted, u[0], u[1], self.rho.kind, self.rho.eps, grad,
             )
             return self._normalised(value, grad, terms)
         flow_x = np.ascontiguousarray(u[self._row, self._col, 0])
@@ -101,18 +103,42 @@ class SurfaceMatchingLoss:
         return self._normalised(value, grad.reshape(h, w, 2), terms)
 
     def evaluate_grid(self, grid_u: np.ndarray, grid_v: np.ndarray) -> np.ndarray:
-        """Loss at every single flow ``(grid_u[i], grid_v[j])``: a (len(grid_v), len(grid_u)) array."""
-        gu = np.ascontiguousarray(grid_u, dtype=np.float64).reshape(-1)
-        gv = np.ascontiguousarray(grid_v, dtype=np.float64).reshape(-1)
-        if not (np.all(np.isfinite(gu)) and np.all(np.isfinite(gv))):
-            raise ValueError("grid_u and grid_v must be finite flows in px per dt")
-        out = np.empty((gv.shape[0], gu.shape[0]))
-        _grid_kernel(self._surface, self._shifted, gu, gv, self.rho.kind, self.rho.eps, self.normalise, out)
+        """Loss at every single flow ``(grid_u[i], grid_v[j])``: a (len(grid_v), len(grid_u)) array.
+
+        Flows are grouped by their fractional parts: for each pair of
+        fractions the shifted surface is interpolated once, on a padded grid
+        that covers every integer offset, and each flow of the pair then
+        costs one look-up per pixel. A grid whose step divides 1 (0.25, 0.5,
+        1) has few fractions and is cheap.
+        """
+        h, w = self.shape
+        int_u, frac_u, which_u = _split_offsets(grid_u, w)
+        int_v, frac_v, which_v = _split_offsets(grid_v, h)
+        out = np.empty((int_v.shape[0], int_u.shape[0]))
+        _grid_kernel(
+            self._surface, self._shifted, int_u, frac_u, which_u, int_v, frac_v, which_v,
+            self.rho.kind, self.rho.eps, self.normalise, out,
+        )
         return out
 
     def _normalised(self, value: float, grad: np.ndarray, terms: float) -> tuple[float, np.ndarray]:
         scale = 1.0 / terms if (self.normalise and terms > 0) else 1.0
         return float(value * scale), grad * scale
+
+
+def _split_offsets(grid: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer parts (int64), distinct fractional parts, and each flow's fraction index.
+
+    Integer parts are clipped to ``[-size, size]``: a shift of a whole image
+    size or more leaves no term either way.
+    """
+    g = np.asarray(grid, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(g)):
+        raise ValueError(f"grid flows must be finite px per dt, got {g[~np.isfinite(g)][:3]}")
+    whole = np.floor(g)
+    fractions = np.unique(g - whole)
+    which = np.searchsorted(fractions, g - whole)
+    return np.clip(whole, -size, size).astype(np.int64), fractions, which.astype(np.int64)
 
 
 def surface_matching_loss(
@@ -143,58 +169,116 @@ def surface_matching_loss(
     return SurfaceMatchingLoss(surface, shifted, rho, normalise)(flow)
 
 
-_SUM_FASTMATH = {"reassoc", "nsz", "contract"}
-"""Lets the pixel sums vectorise; no "nnan", so undefined (NaN) pixels are still caught."""
+@numba.njit(cache=True, nogil=True, inline="always", fastmath=SUM_FASTMATH, error_model="numpy")
+def _row_terms(kind, eps, top, bottom, surface_row, fx, fy):
+    """Terms of one row for one flow: loss, count, d/du, d/dv.
 
-
-@numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
-def _single_flow_kernel(surface, shifted, u, v, kind, eps, with_gradient, grad):
-    """Loss, number of terms, and (if asked) gradient into ``grad`` (2,), for one flow (u, v).
-
-    One flow gives every pixel the same cell offset ``floor(u), floor(v)`` and
-    the same bilinear weights, so the sum runs over contiguous rows; a term is
-    dropped when its residual is NaN (``S`` or a neighbour undefined).
+    ``top``, ``bottom``: rows ``j0`` and ``j0 + 1`` of ``S'_c`` from column
+    ``i0`` of the row's first pixel, one longer than ``surface_row``. A term
+    whose residual is NaN (``S`` or a neighbour undefined) is dropped.
     """
-    n_channels, h, w = surface.shape
-    iu = int(np.floor(u))
-    iv = int(np.floor(v))
-    fx = u - iu
-    fy = v - iv
     total = 0.0
     terms = 0.0
     grad_u = 0.0
     grad_v = 0.0
+    for x in range(surface_row.shape[0]):
+        a = top[x]
+        b = top[x + 1]
+        c = bottom[x]
+        d = bottom[x + 1]
+        upper = a + fx * (b - a)
+        lower = c + fx * (d - c)
+        r = upper + fy * (lower - upper) - surface_row[x]
+        defined = r == r
+        penalty, slope = rho_and_derivative(kind, eps, r)
+        total += penalty if defined else 0.0
+        terms += 1.0 if defined else 0.0
+        grad_u += slope * ((1.0 - fy) * (b - a) + fy * (d - c)) if defined else 0.0
+        grad_v += slope * (lower - upper) if defined else 0.0
+    return total, terms, grad_u, grad_v
+
+
+@numba.njit(cache=True, nogil=True, fastmath=SUM_FASTMATH, error_model="numpy")
+def _single_flow_kernel(surface, shifted, u, v, kind, eps, grad):
+    """Loss and number of terms for one flow (u, v); gradient into ``grad`` (2,).
+
+    One flow gives every pixel the same cell offset ``floor(u), floor(v)`` and
+    the same bilinear weights, so the sum runs over contiguous row slices.
+    """
+    n_channels, h, w = surface.shape
+    total = 0.0
+    terms = 0.0
+    grad[:] = 0.0
+    if not (-w < u < w and -h < v < h):  # no term; also keeps int() below in range
+        return total, terms
+    iu = int(np.floor(u))
+    iv = int(np.floor(v))
+    fx = u - iu
+    fy = v - iv
+    x_lo, x_hi = max(0, -iu), min(w, w - 1 - iu)
+    if x_hi <= x_lo:
+        return total, terms
     for c in range(n_channels):
         for y in range(max(0, -iv), min(h, h - 1 - iv)):
             j0 = y + iv
-            for x in range(max(0, -iu), min(w, w - 1 - iu)):
-                i0 = x + iu
+            row_total, row_terms, row_u, row_v = _row_terms(
+                kind, eps, shifted[c, j0, x_lo + iu:x_hi + iu + 1], shifted[c, j0 + 1, x_lo + iu:x_hi + iu + 1],
+                surface[c, y, x_lo:x_hi], fx, fy,
+            )
+            total += row_total
+            terms += row_terms
+            grad[0] += row_u
+            grad[1] += row_v
+    return total, terms
+
+
+@numba.njit(cache=True, nogil=True)
+def _interpolate_padded(shifted, fx, fy, ix0, iy0, padded):
+    """``padded[c, j, i]``: bilinear ``S'_c`` at ``(i + ix0 + fx, j + iy0 + fy)``, NaN where a neighbour is missing."""
+    h, w = shifted.shape[1], shifted.shape[2]
+    for c in range(padded.shape[0]):
+        for j in range(padded.shape[1]):
+            j0 = j + iy0
+            for i in range(padded.shape[2]):
+                i0 = i + ix0
+                if j0 < 0 or i0 < 0 or j0 + 1 >= h or i0 + 1 >= w:
+                    padded[c, j, i] = np.nan
+                    continue
                 a = shifted[c, j0, i0]
                 b = shifted[c, j0, i0 + 1]
                 cc = shifted[c, j0 + 1, i0]
                 d = shifted[c, j0 + 1, i0 + 1]
                 top = a + fx * (b - a)
                 bottom = cc + fx * (d - cc)
-                r = top + fy * (bottom - top) - surface[c, y, x]
-                defined = r == r
-                penalty, slope = rho_and_derivative(kind, eps, r)
-                total += penalty if defined else 0.0
-                terms += 1.0 if defined else 0.0
-                if with_gradient:
-                    grad_u += slope * ((1.0 - fy) * (b - a) + fy * (d - cc)) if defined else 0.0
-                    grad_v += slope * (bottom - top) if defined else 0.0
-    grad[0] = grad_u
-    grad[1] = grad_v
-    return total, terms
+                padded[c, j, i] = top + fy * (bottom - top)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _grid_kernel(surface, shifted, grid_u, grid_v, kind, eps, normalise, out):
-    unused = np.zeros(2)
-    for jv in range(grid_v.shape[0]):
-        for iu in range(grid_u.shape[0]):
-            total, terms = _single_flow_kernel(surface, shifted, grid_u[iu], grid_v[jv], kind, eps, False, unused)
-            out[jv, iu] = total / terms if (normalise and terms > 0) else total
+@numba.njit(cache=True, nogil=True, fastmath=SUM_FASTMATH, error_model="numpy")
+def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, kind, eps, normalise, out):
+    n_channels, h, w = surface.shape
+    ix0, iy0 = int_u.min(), int_v.min()
+    padded = np.empty((n_channels, h + int_v.max() - iy0, w + int_u.max() - ix0))
+    for a in range(frac_v.shape[0]):
+        for b in range(frac_u.shape[0]):
+            _interpolate_padded(shifted, frac_u[b], frac_v[a], ix0, iy0, padded)
+            for jv in range(int_v.shape[0]):
+                if which_v[jv] != a:
+                    continue
+                oy = int_v[jv] - iy0
+                for iu in range(int_u.shape[0]):
+                    if which_u[iu] != b:
+                        continue
+                    ox = int_u[iu] - ix0
+                    total = 0.0
+                    terms = 0.0
+                    for c in range(n_channels):
+                        for y in range(h):
+                            row_total, row_terms = sum_rho_of_difference(
+                                kind, eps, padded[c, y + oy, ox:ox + w], surface[c, y],
+                            )
+                            total += row_total
+                            terms += row_terms
+                    out[jv, iu] = total / terms if (normalise and terms > 0) else total
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -204,14 +288,14 @@ def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, e
     total = 0.0
     terms = 0.0
     for k in range(value.shape[0]):
-        xs = col[k] + flow_x[k]
-        ys = row[k] + flow_y[k]
-        if not (0.0 <= xs < w - 1 and 0.0 <= ys < h - 1):
+        whole_u = np.floor(flow_x[k])
+        whole_v = np.floor(flow_y[k])
+        if not (0 <= col[k] + whole_u < w - 1 and 0 <= row[k] + whole_v < h - 1):
             continue
-        i0 = int(xs)
-        j0 = int(ys)
-        fx = xs - i0
-        fy = ys - j0
+        i0 = col[k] + int(whole_u)
+        j0 = row[k] + int(whole_v)
+        fx = flow_x[k] - whole_u
+        fy = flow_y[k] - whole_v
         c = channel[k]
         a = shifted[c, j0, i0]
         b = shifted[c, j0, i0 + 1]

@@ -18,9 +18,9 @@ row or column; the gradient there is the one-sided derivative from the cell
 A window with fewer than :data:`MIN_EVENTS` events carries no motion: its
 loss is 0.0 with zero gradient.
 
-Bilinear voting alone (``sigma = 0``) biases the maximum of the variance
-towards flows that pile events onto pixel centres; a blur of about a pixel
-removes most of that bias (:data:`DEFAULT_VARIANCE_SIGMA`).
+The loss has kinks where many events cross a pixel column or row
+together -- at the true flow of a sharp edge, all of its events do -- so
+solvers must tolerate one-sided gradients there.
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ MIN_EVENTS = 2
 """Fewest events in a window for the variance loss to depend on the flow."""
 
 DEFAULT_VARIANCE_SIGMA = 1.0
-"""Blur in pixels of the image of warped events used by the ``"variance"`` registry entry."""
+"""Blur in pixels of the image of warped events used by the ``"variance"`` registry entry,
+the usual choice in contrast maximisation (on the sharp rectangles of the tests, 0, 0.5
+and 1 px all give the flow within 1e-3 px)."""
 
 
 class VarianceLoss:

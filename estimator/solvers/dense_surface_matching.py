@@ -14,15 +14,19 @@ The scheme is the primal-dual TV-L1 of Zach, Pock and Bischof ("A duality
 based approach for realtime TV-L1 optical flow", DAGM 2007) in the
 Chambolle-Pock form (see :mod:`estimator.solvers.tv`):
 
-* coarse to fine over a pyramid of time surfaces (:func:`~estimator.solvers.tv.masked_downsample`:
-  mean of the defined values, so undefined pixels never leak in as times);
+* coarse to fine over a pyramid of time surfaces
+  (:func:`~estimator.solvers.tv.masked_downsample`: each coarse pixel is the
+  mean of its *defined* fine pixels, undefined where none is; see there why
+  the mean and not min or max), starting from zero flow at the coarsest
+  level; the flow is carried down by :func:`~estimator.solvers.tv.upsample_flow`;
 * at each level, ``n_warps`` times: linearise ``S'_p`` around the current
-  flow ``u0``, ``rho_p(u) = S'_p(x + u0) + grad S'_p(x + u0) . (u - u0) - S_p(x)``;
-* then ``n_iterations`` primal-dual steps: dual ascent on ``grad u_bar``
-  with projection onto the disc of radius ``lambda_tv``, primal step
-  ``w = u + tau_primal div p`` followed by the exact proximal map of
-  ``sum_p |rho_p(u)|`` (:func:`prox_two_abs_linear`), over-relaxation by
-  ``theta``.
+  flow ``u0``, ``rho_p(u) = S'_p(x + u0) + grad S'_p(x + u0) . (u - u0) - S_p(x)``
+  (bilinear samples of ``S'_p`` and of its central-difference gradient);
+* then ``n_iterations`` (more at coarser levels, see
+  :data:`DEFAULT_COARSE_ITERATION_FACTOR`) primal-dual steps: dual ascent on
+  ``grad u_bar`` with projection onto the disc of radius ``lambda_tv``,
+  primal step ``w = u + tau_primal div p`` followed by the exact proximal
+  map of ``sum_p |rho_p(u)|``, over-relaxation by ``theta``.
 
 Masks: the data term of polarity ``p`` at pixel ``x`` is active only where
 ``S_p(x)`` is defined and the four pixels around ``x + u0`` that the
@@ -32,11 +36,20 @@ neighbour is undefined). A pixel with neither term active has no data and
 takes its flow from its neighbours through TV alone. Masks are recomputed
 at every warp, since ``x + u0`` moves.
 
-The proximal map of a sum of *two* absolute linear terms is not the
-single-term TV-L1 threshold: it is solved exactly by enumerating the
-stationary points of every sign pattern (both terms nonzero, one of them
-zero, both zero) and keeping the candidate of least objective, which is the
-unique minimiser since the objective is strictly convex.
+The proximal map of a sum of *two* absolute linear terms (both polarities)
+is not the single-term TV-L1 threshold. It is solved exactly
+(:func:`prox_two_abs_linear`): at the minimiser ``u = w - step (s1 a1 + s2 a2)``
+with ``s_i`` the sign of ``rho_i`` or anything in [-1, 1] where ``rho_i =
+0``; each pattern (both residuals zero: the lines' crossing; one zero: a
+projection on its line; none zero: four sign pairs) gives one candidate,
+the first that meets this optimality condition is the unique minimiser
+(the objective is strictly convex), and under rounding the candidate of
+least objective is taken. The crossing is precomputed once per warp.
+
+Kernels are numba loops over rows; the iteration kernels run in parallel
+(one band of rows per thread, each row written by one thread only, so the
+result does not depend on the thread count) on levels of at least
+:data:`~estimator.solvers.tv.PARALLEL_MIN_PIXELS` pixels.
 """
 
 from __future__ import annotations
@@ -53,6 +66,7 @@ from estimator.representation import as_event_arrays, time_surfaces
 from estimator.solvers.tv import (
     GRADIENT_NORM_SQUARED,
     band_count,
+    _use_parallel,
     _divergence_of,
     _dual_ascent_kernel,
     masked_downsample,
@@ -69,17 +83,35 @@ __all__ = [
     "prox_two_abs_linear",
 ]
 
-DEFAULT_LAMBDA_TV = 0.15
-"""TV weight: one px/dt of flow jump between neighbours costs as much as 0.15 dt of time mismatch."""
+DEFAULT_LAMBDA_TV = 1.5
+"""TV weight: a jump of 1 px/dt between neighbours costs as much as 1.5 dt of time-surface mismatch.
+
+On the sharp analytic scenes of tests/_dense_analytic.py every value from 1
+to 2 gives AEE below 0.08 px per dt; at 0.5 and below the checkerboard's
+jumpy surfaces start to win over the smoothness term and outliers appear."""
 
 DEFAULT_N_WARPS = 4
 """Linearisations per pyramid level."""
 
-DEFAULT_N_ITERATIONS = 20
-"""Primal-dual iterations per warp."""
+DEFAULT_N_ITERATIONS = 10
+"""Primal-dual iterations per warp at the finest level.
+
+With 4 warps and :data:`DEFAULT_COARSE_ITERATION_FACTOR` the AEE on the
+analytic checkerboards and rectangles is 0.012 to 0.06 px per dt (the worst
+on a large untextured rectangle, where TV must fill the aperture), for
+about 100 ms per 346 x 260 window (benchmarks/bench_dense.py); 3 warps are
+a quarter faster and about twice as far off on that rectangle."""
 
 DEFAULT_N_LEVELS = 4
-"""Pyramid levels (the coarsest at 1/8 resolution handles flows of a few pixels per dt)."""
+"""Pyramid levels: the coarsest, at 1/8, still sees flows of several px per dt as under one pixel."""
+
+DEFAULT_COARSE_ITERATION_FACTOR = 2.0
+"""Each coarser level runs this many times more iterations per warp than the one below it.
+
+TV carries information about one pixel per iteration, and a coarse pixel
+covers ``1/scale`` fine ones at ``scale**2`` of the cost, so iterations are
+cheapest and carry furthest at the top of the pyramid (at scale 0.5 the
+factor 2 doubles the total cost at most)."""
 
 DEFAULT_PYRAMID_SCALE = 0.5
 """Size ratio between consecutive pyramid levels."""
@@ -90,25 +122,32 @@ DEFAULT_STEP = 1.0 / math.sqrt(GRADIENT_NORM_SQUARED)
 DEFAULT_THETA = 1.0
 """Over-relaxation of the primal-dual scheme (1 is Chambolle-Pock's choice)."""
 
+TERM_DTYPE = np.float32
+"""Storage of the linearised data terms during a warp: they are read at every
+iteration, and single precision (relative error 6e-8, far below the error
+of the linearisation itself) makes the primal step about a quarter faster."""
+
 _STEP_PRODUCT_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
 class DenseParams:
-    """Parameters of the dense TV solvers.
+    """Parameters of :func:`dense_surface_matching_flow`.
 
     Attributes
     ----------
     lambda_tv : float
         Weight of ``TV(u)``, ``> 0``; see :data:`DEFAULT_LAMBDA_TV` for its unit.
     n_warps : int
-        Linearisations (surface matching) or proximal-gradient steps
-        (variance) per pyramid level, ``>= 1``.
+        Linearisations per pyramid level, ``>= 1``.
     n_iterations : int
         Primal-dual iterations per warp, ``>= 1``.
     n_levels : int
         Pyramid levels, ``>= 1`` (fewer are used where a level would be
         smaller than :data:`estimator.solvers.tv.MIN_LEVEL_SIZE`).
+    coarse_iteration_factor : float
+        Level ``l`` (0 finest) runs ``round(n_iterations * factor**l)``
+        iterations per warp, ``factor >= 1``.
     pyramid_scale : float
         Size ratio between levels, in (0, 1).
     theta : float
@@ -121,6 +160,7 @@ class DenseParams:
     n_warps: int = DEFAULT_N_WARPS
     n_iterations: int = DEFAULT_N_ITERATIONS
     n_levels: int = DEFAULT_N_LEVELS
+    coarse_iteration_factor: float = DEFAULT_COARSE_ITERATION_FACTOR
     pyramid_scale: float = DEFAULT_PYRAMID_SCALE
     theta: float = DEFAULT_THETA
     tau_primal: float = DEFAULT_STEP
@@ -133,6 +173,8 @@ class DenseParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (math.isfinite(self.coarse_iteration_factor) and self.coarse_iteration_factor >= 1.0):
+            raise ValueError(f"coarse_iteration_factor must be a finite number >= 1, got {self.coarse_iteration_factor!r}")
         if not (0.0 < self.pyramid_scale < 1.0):
             raise ValueError(f"pyramid_scale must be in (0, 1), got {self.pyramid_scale!r}")
         if not (0.0 <= self.theta <= 1.0):
@@ -315,9 +357,9 @@ def _prox_pixel(w0, w1, on0, on1, a00, a01, b0, a10, a11, b1, step):
     return w0, w1
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _prox_batch_kernel(w, a, b, active, step, out):
-    for i in numba.prange(w.shape[0]):
+    for i in range(w.shape[0]):
         out[i, 0], out[i, 1] = _prox_pixel(
             w[i, 0], w[i, 1], active[i, 0], active[i, 1],
             a[i, 0, 0], a[i, 0, 1], b[i, 0], a[i, 1, 0], a[i, 1, 1], b[i, 1], step,
@@ -376,12 +418,12 @@ def prox_two_abs_linear(
 # --------------------------------------------------------------------------- dense kernels
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _surface_gradient_kernel(surface, grad):
     """Central differences of each channel, one-sided next to undefined pixels, 0 if isolated."""
     n_ch, h, w = surface.shape
     for ch in range(n_ch):
-        for y in numba.prange(h):
+        for y in range(h):
             for x in range(w):
                 centre = surface[ch, y, x]
                 gx = 0.0
@@ -407,8 +449,66 @@ def _surface_gradient_kernel(surface, grad):
                 grad[ch, y, x, 1] = gy
 
 
+@numba.njit(cache=True, nogil=True)
+def _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y):
+    """Row ``y`` of :func:`_linearise_kernel`."""
+    n_ch, h, w = surface.shape
+    for x in range(w):
+        px = x + u0[y, x, 0]
+        py = y + u0[y, x, 1]
+        x0 = int(math.floor(px))
+        y0 = int(math.floor(py))
+        inside = x0 >= 0 and y0 >= 0 and x0 + 1 < w and y0 + 1 < h
+        fx = px - x0
+        fy = py - y0
+        for ch in range(n_ch):
+            s = surface[ch, y, x]
+            on = False
+            if inside and s == s:
+                v00 = shifted[ch, y0, x0]
+                v01 = shifted[ch, y0, x0 + 1]
+                v10 = shifted[ch, y0 + 1, x0]
+                v11 = shifted[ch, y0 + 1, x0 + 1]
+                if v00 == v00 and v01 == v01 and v10 == v10 and v11 == v11:
+                    on = True
+                    w00 = (1 - fx) * (1 - fy)
+                    w01 = fx * (1 - fy)
+                    w10 = (1 - fx) * fy
+                    w11 = fx * fy
+                    value = w00 * v00 + w01 * v01 + w10 * v10 + w11 * v11
+                    g0 = (w00 * shifted_grad[ch, y0, x0, 0] + w01 * shifted_grad[ch, y0, x0 + 1, 0]
+                          + w10 * shifted_grad[ch, y0 + 1, x0, 0] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 0])
+                    g1 = (w00 * shifted_grad[ch, y0, x0, 1] + w01 * shifted_grad[ch, y0, x0 + 1, 1]
+                          + w10 * shifted_grad[ch, y0 + 1, x0, 1] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 1])
+                    terms[y, x, ch, 0] = g0
+                    terms[y, x, ch, 1] = g1
+                    terms[y, x, ch, 2] = value - g0 * u0[y, x, 0] - g1 * u0[y, x, 1] - s
+            active[y, x, ch] = on
+        crossing[y, x, 0] = np.nan
+        if active[y, x, 0] and active[y, x, 1]:
+            a00, a01, b0 = terms[y, x, 0, 0], terms[y, x, 0, 1], terms[y, x, 0, 2]
+            a10, a11, b1 = terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2]
+            det = a00 * a11 - a01 * a10
+            if det != 0.0:
+                crossing[y, x, 0] = (-b0 * a11 + b1 * a01) / det
+                crossing[y, x, 1] = (-b1 * a00 + b0 * a10) / det
+                scale = 1.0 / (det * step)
+                crossing[y, x, 2] = a11 * scale
+                crossing[y, x, 3] = -a10 * scale
+                crossing[y, x, 4] = -a01 * scale
+                crossing[y, x, 5] = a00 * scale
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _linearise_kernel(surface, shifted, shifted_grad, u0, step, terms, active, crossing):
+def _linearise_parallel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands):
+    h = surface.shape[1]
+    for band in numba.prange(n_bands):
+        for y in range(band * h // n_bands, (band + 1) * h // n_bands):
+            _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y)
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearise_kernel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands):
     """Linearise ``S'_p(x + u) - S_p(x)`` around ``u0``: ``rho_p = a_p . u + b_p``.
 
     Writes ``terms[y, x, p] = (a_p0, a_p1, b_p)``, ``active[y, x, p]`` and, where
@@ -419,52 +519,11 @@ def _linearise_kernel(surface, shifted, shifted_grad, u0, step, terms, active, c
     fixed for a warp, so this moves the divisions of the commonest case of
     :func:`_prox_two` out of the iterations.
     """
-    n_ch, h, w = surface.shape
-    for y in numba.prange(h):
-        for x in range(w):
-            px = x + u0[y, x, 0]
-            py = y + u0[y, x, 1]
-            x0 = int(math.floor(px))
-            y0 = int(math.floor(py))
-            inside = x0 >= 0 and y0 >= 0 and x0 + 1 < w and y0 + 1 < h
-            fx = px - x0
-            fy = py - y0
-            for ch in range(n_ch):
-                s = surface[ch, y, x]
-                on = False
-                if inside and s == s:
-                    v00 = shifted[ch, y0, x0]
-                    v01 = shifted[ch, y0, x0 + 1]
-                    v10 = shifted[ch, y0 + 1, x0]
-                    v11 = shifted[ch, y0 + 1, x0 + 1]
-                    if v00 == v00 and v01 == v01 and v10 == v10 and v11 == v11:
-                        on = True
-                        w00 = (1 - fx) * (1 - fy)
-                        w01 = fx * (1 - fy)
-                        w10 = (1 - fx) * fy
-                        w11 = fx * fy
-                        value = w00 * v00 + w01 * v01 + w10 * v10 + w11 * v11
-                        g0 = (w00 * shifted_grad[ch, y0, x0, 0] + w01 * shifted_grad[ch, y0, x0 + 1, 0]
-                              + w10 * shifted_grad[ch, y0 + 1, x0, 0] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 0])
-                        g1 = (w00 * shifted_grad[ch, y0, x0, 1] + w01 * shifted_grad[ch, y0, x0 + 1, 1]
-                              + w10 * shifted_grad[ch, y0 + 1, x0, 1] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 1])
-                        terms[y, x, ch, 0] = g0
-                        terms[y, x, ch, 1] = g1
-                        terms[y, x, ch, 2] = value - g0 * u0[y, x, 0] - g1 * u0[y, x, 1] - s
-                active[y, x, ch] = on
-            crossing[y, x, 0] = np.nan
-            if active[y, x, 0] and active[y, x, 1]:
-                a00, a01, b0 = terms[y, x, 0, 0], terms[y, x, 0, 1], terms[y, x, 0, 2]
-                a10, a11, b1 = terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2]
-                det = a00 * a11 - a01 * a10
-                if det != 0.0:
-                    crossing[y, x, 0] = (-b0 * a11 + b1 * a01) / det
-                    crossing[y, x, 1] = (-b1 * a00 + b0 * a10) / det
-                    scale = 1.0 / (det * step)
-                    crossing[y, x, 2] = a11 * scale
-                    crossing[y, x, 3] = -a10 * scale
-                    crossing[y, x, 4] = -a01 * scale
-                    crossing[y, x, 5] = a00 * scale
+    if _use_parallel(surface.shape[1], surface.shape[2], n_bands):
+        _linearise_parallel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands)
+    else:
+        for y in range(surface.shape[1]):
+            _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -478,30 +537,37 @@ def _primal_row(u, u_bar, p, terms, active, crossing, y, tau, theta):
                                          p[y - 1, x, 0, 1], x, y, w, h)
         w1 = old1 + tau * _divergence_of(p[y, x, 1, 0], p[y, x - 1, 1, 0], p[y, x, 1, 1],
                                          p[y - 1, x, 1, 1], x, y, w, h)
-        c0 = crossing[y, x, 0]
-        c1 = crossing[y, x, 1]
-        s0 = crossing[y, x, 2] * (w0 - c0) + crossing[y, x, 3] * (w1 - c1)
-        s1 = crossing[y, x, 4] * (w0 - c0) + crossing[y, x, 5] * (w1 - c1)
-        if abs(s0) <= 1.0 and abs(s1) <= 1.0:  # both residuals zero (False where c is NaN)
-            new0, new1 = c0, c1
-        else:
-            new0, new1 = _prox_pixel(
-                w0, w1, active[y, x, 0], active[y, x, 1], terms[y, x, 0, 0], terms[y, x, 0, 1],
-                terms[y, x, 0, 2], terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2], tau,
-            )
+        on0 = active[y, x, 0]
+        on1 = active[y, x, 1]
+        new0, new1 = w0, w1
+        if on0 and on1:
+            c0 = crossing[y, x, 0]
+            c1 = crossing[y, x, 1]
+            s0 = crossing[y, x, 2] * (w0 - c0) + crossing[y, x, 3] * (w1 - c1)
+            s1 = crossing[y, x, 4] * (w0 - c0) + crossing[y, x, 5] * (w1 - c1)
+            if abs(s0) <= 1.0 and abs(s1) <= 1.0:  # both residuals zero (False where c is NaN)
+                new0, new1 = c0, c1
+            else:
+                new0, new1 = _prox_two(w0, w1, terms[y, x, 0, 0], terms[y, x, 0, 1], terms[y, x, 0, 2],
+                                       terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2], tau)
+        elif on0:
+            new0, new1 = _prox_one(w0, w1, terms[y, x, 0, 0], terms[y, x, 0, 1], terms[y, x, 0, 2], tau)
+        elif on1:
+            new0, new1 = _prox_one(w0, w1, terms[y, x, 1, 0], terms[y, x, 1, 1], terms[y, x, 1, 2], tau)
         u[y, x, 0] = new0
         u[y, x, 1] = new1
         u_bar[y, x, 0] = new0 + theta * (new0 - old0)
         u_bar[y, x, 1] = new1 + theta * (new1 - old1)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
-    """``u <- prox_{tau G}(u + tau div p)``, ``u_bar <- u + theta (u - u_old)``, per pixel.
+@numba.njit(cache=True, nogil=True)
+def _primal_serial(u, u_bar, p, terms, active, crossing, tau, theta):
+    for y in range(u.shape[0]):
+        _primal_row(u, u_bar, p, terms, active, crossing, y, tau, theta)
 
-    ``crossing`` (see :func:`_linearise_kernel`) must have been computed with
-    this ``tau``. Each row writes only itself: deterministic in parallel.
-    """
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _primal_parallel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
     h = u.shape[0]
     for band in numba.prange(n_bands):
         for y in range(band * h // n_bands, (band + 1) * h // n_bands):
@@ -509,14 +575,27 @@ def _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
 
 
 @numba.njit(cache=True, nogil=True)
+def _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
+    """``u <- prox_{tau G}(u + tau div p)``, ``u_bar <- u + theta (u - u_old)``, per pixel.
+
+    ``crossing`` (see :func:`_linearise_kernel`) must have been computed with
+    this ``tau``. Each row writes only itself: deterministic in parallel.
+    """
+    if _use_parallel(u.shape[0], u.shape[1], n_bands):
+        _primal_parallel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands)
+    else:
+        _primal_serial(u, u_bar, p, terms, active, crossing, tau, theta)
+
+
+@numba.njit(cache=True, nogil=True)
 def _solve_level(surface, shifted, shifted_grad, u, p, u_bar, terms, active, crossing,
                  lambda_tv, n_warps, n_iterations, tau, sigma, theta, n_bands):
     for _ in range(n_warps):
-        _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing)
+        _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing, n_bands)
         for _ in range(n_iterations):
             _dual_ascent_kernel(u_bar, p, sigma, lambda_tv, n_bands)
             _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands)
-    _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing)
+    _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing, n_bands)
 
 
 # --------------------------------------------------------------------------- public solver
@@ -575,6 +654,7 @@ def dense_surface_matching_flow(
     surfaces_done = time.perf_counter()
 
     level_seconds = []
+    level_iterations = [round(params.n_iterations * params.coarse_iteration_factor ** lv) for lv in range(len(shapes))]
     n_bands = band_count()
     flow = np.zeros(shapes[-1] + (2,))
     for level in range(len(shapes) - 1, -1, -1):
@@ -584,20 +664,21 @@ def dense_surface_matching_flow(
             flow = upsample_flow(flow, (lh, lw), params.pyramid_scale)
         shifted_grad = np.empty((2, lh, lw, 2))
         _surface_gradient_kernel(shifteds[level], shifted_grad)
-        terms = np.zeros((lh, lw, 2, 3))
+        terms = np.zeros((lh, lw, 2, 3), TERM_DTYPE)
         active = np.zeros((lh, lw, 2), np.bool_)
-        crossing = np.empty((lh, lw, 6))
+        crossing = np.empty((lh, lw, 6), TERM_DTYPE)
         dual = np.zeros((lh, lw, 2, 2))
         _solve_level(
             surfaces[level], shifteds[level], shifted_grad, flow, dual, flow.copy(), terms, active, crossing,
-            float(params.lambda_tv), int(params.n_warps), int(params.n_iterations),
+            float(params.lambda_tv), int(params.n_warps), int(level_iterations[level]),
             float(params.tau_primal), float(params.sigma_dual), float(params.theta), n_bands,
         )
         level_seconds.append(time.perf_counter() - level_start)
     end = time.perf_counter()
     info = {
         "level_shapes": shapes,
-        "total_iterations": len(shapes) * params.n_warps * params.n_iterations,
+        "level_iterations": level_iterations,
+        "total_iterations": params.n_warps * sum(level_iterations),
         "surfaces_s": surfaces_done - start,
         "level_s": level_seconds[::-1],
         "total_s": end - start,

@@ -21,6 +21,11 @@ Pyramids: :func:`masked_downsample` averages the *defined* values of a
 NaN-masked image over the fine pixels that fall in each coarse pixel, and
 :func:`upsample_flow` carries a coarse flow to a finer level (bilinear,
 divided by the scale, so it stays in fine pixels per dt).
+
+The iteration kernels sweep rows; on images of at least
+:data:`PARALLEL_MIN_PIXELS` they run one band of rows per numba thread. A
+row is written by one thread only and reads nothing written in the same
+sweep, so the result is the same for every thread count.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ import numpy as np
 
 __all__ = [
     "GRADIENT_NORM_SQUARED",
+    "MIN_LEVEL_SIZE",
+    "PARALLEL_MIN_PIXELS",
     "band_count",
     "divergence",
     "forward_gradient",
@@ -46,8 +53,14 @@ __all__ = [
 GRADIENT_NORM_SQUARED = 8.0
 """Upper bound of ``||grad||^2`` for 2-D forward differences: step sizes need ``tau * sigma * 8 <= 1``."""
 
-MIN_LEVEL_SIZE = 8
-"""A pyramid level is not built if its height or width would fall below this many pixels."""
+MIN_LEVEL_SIZE = 16
+"""A pyramid level is not built if its height or width would fall below this many pixels (as in scikit-image).
+
+Coarser levels alias fine textures (8 px checker squares are 2 px at 1/4
+and 1 px at 1/8) and send the flow to a false match."""
+
+PARALLEL_MIN_PIXELS = 16384
+"""Images smaller than this (128 x 128) are swept by one thread: a parallel launch would cost more."""
 
 
 # --------------------------------------------------------------------------- kernels
@@ -76,7 +89,7 @@ def _divergence_of(px_here, px_left, py_here, py_up, x, y, w, h):
 
 @numba.njit(cache=True, nogil=True)
 def _dual_ascent_row(u_bar, p, y, sigma, radius):
-    """Row ``y`` of :func:`_dual_ascent_kernel` (a serial loop, which numba vectorises better than a prange body)."""
+    """Row ``y`` of :func:`_dual_ascent_kernel`."""
     h, w, n_comp = u_bar.shape
     radius_squared = radius * radius
     y_next = y + 1 if y + 1 < h else h - 1
@@ -94,27 +107,51 @@ def _dual_ascent_row(u_bar, p, y, sigma, radius):
             p[y, x, c, 1] = q1
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _dual_ascent_kernel(u_bar, p, sigma, radius, n_bands):
-    """``p <- proj_{|.| <= radius}(p + sigma grad u_bar)`` per pixel and component, in place.
+@numba.njit(cache=True, nogil=True)
+def _dual_ascent_serial(u_bar, p, sigma, radius):
+    for y in range(u_bar.shape[0]):
+        _dual_ascent_row(u_bar, p, y, sigma, radius)
 
-    The forward difference across the last column (row) is zero: the
-    neighbour index is clamped to the pixel itself there. Each row writes
-    only itself, so the parallel loop is deterministic. It runs over one
-    band of rows per thread: a ``prange`` over single rows costs numba more
-    in scheduling than the rows themselves on small images (``n_bands``:
-    see :func:`band_count`; the result does not depend on it).
-    """
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _dual_ascent_parallel(u_bar, p, sigma, radius, n_bands):
     h = u_bar.shape[0]
     for band in numba.prange(n_bands):
         for y in range(band * h // n_bands, (band + 1) * h // n_bands):
             _dual_ascent_row(u_bar, p, y, sigma, radius)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
+def _dual_ascent_kernel(u_bar, p, sigma, radius, n_bands):
+    """``p <- proj_{|.| <= radius}(p + sigma grad u_bar)`` per pixel and component, in place.
+
+    The forward difference across the last column (row) is zero: the
+    neighbour index is clamped to the pixel itself there. Each row writes
+    only itself, so the result does not depend on ``n_bands`` (see
+    :func:`band_count`) nor on the thread count.
+    """
+    if _use_parallel(u_bar.shape[0], u_bar.shape[1], n_bands):
+        _dual_ascent_parallel(u_bar, p, sigma, radius, n_bands)
+    else:
+        _dual_ascent_serial(u_bar, p, sigma, radius)
+
+
+@numba.njit(cache=True, nogil=True)
+def _use_parallel(h, w, n_bands):
+    """Whether an ``h x w`` sweep is worth a parallel launch.
+
+    The parallel kernels run one band of rows per thread (a ``prange`` over
+    single rows costs numba more in scheduling than the rows themselves),
+    and only on images of at least :data:`PARALLEL_MIN_PIXELS` pixels:
+    below that a launch costs more than the sweep.
+    """
+    return n_bands > 1 and h * w >= PARALLEL_MIN_PIXELS
+
+
+@numba.njit(cache=True, nogil=True)
 def _gradient_kernel(u, out):
     h, w, n_comp = u.shape
-    for y in numba.prange(h):
+    for y in range(h):
         y_next = y + 1 if y + 1 < h else h - 1
         for x in range(w):
             x_next = x + 1 if x + 1 < w else w - 1
@@ -123,20 +160,20 @@ def _gradient_kernel(u, out):
                 out[y, x, c, 1] = u[y_next, x, c] - u[y, x, c]
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _divergence_kernel(p, out):
     h, w, n_comp = out.shape
-    for y in numba.prange(h):
+    for y in range(h):
         for x in range(w):
             for c in range(n_comp):
                 out[y, x, c] = _divergence_of(p[y, x, c, 0], p[y, x - 1, c, 0], p[y, x, c, 1],
                                               p[y - 1, x, c, 1], x, y, w, h)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _project_kernel(p, radius):
     h, w, n_comp = p.shape[0], p.shape[1], p.shape[2]
-    for y in numba.prange(h):
+    for y in range(h):
         for x in range(w):
             for c in range(n_comp):
                 norm = math.sqrt(p[y, x, c, 0] ** 2 + p[y, x, c, 1] ** 2)
@@ -145,18 +182,39 @@ def _project_kernel(p, radius):
                     p[y, x, c, 1] *= radius / norm
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _rof_primal_kernel(u, u_bar, p, f, tau, theta):
-    """Primal step of ``min_u 1/2 |u - f|^2 + TV``: ``u <- (u + tau div p + tau f) / (1 + tau)``."""
+@numba.njit(cache=True, nogil=True)
+def _rof_primal_row(u, u_bar, p, f, y, tau, theta):
     h, w, n_comp = u.shape
-    for y in numba.prange(h):
-        for x in range(w):
-            for c in range(n_comp):
-                old = u[y, x, c]
-                div = _divergence_of(p[y, x, c, 0], p[y, x - 1, c, 0], p[y, x, c, 1], p[y - 1, x, c, 1], x, y, w, h)
-                new = (old + tau * div + tau * f[y, x, c]) / (1.0 + tau)
-                u[y, x, c] = new
-                u_bar[y, x, c] = new + theta * (new - old)
+    for x in range(w):
+        for c in range(n_comp):
+            old = u[y, x, c]
+            div = _divergence_of(p[y, x, c, 0], p[y, x - 1, c, 0], p[y, x, c, 1], p[y - 1, x, c, 1], x, y, w, h)
+            new = (old + tau * div + tau * f[y, x, c]) / (1.0 + tau)
+            u[y, x, c] = new
+            u_bar[y, x, c] = new + theta * (new - old)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rof_primal_serial(u, u_bar, p, f, tau, theta):
+    for y in range(u.shape[0]):
+        _rof_primal_row(u, u_bar, p, f, y, tau, theta)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _rof_primal_parallel(u, u_bar, p, f, tau, theta, n_bands):
+    h = u.shape[0]
+    for band in numba.prange(n_bands):
+        for y in range(band * h // n_bands, (band + 1) * h // n_bands):
+            _rof_primal_row(u, u_bar, p, f, y, tau, theta)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rof_primal_kernel(u, u_bar, p, f, tau, theta, n_bands):
+    """Primal step of ``min_u 1/2 |u - f|^2 + TV``: ``u <- (u + tau div p + tau f) / (1 + tau)``."""
+    if _use_parallel(u.shape[0], u.shape[1], n_bands):
+        _rof_primal_parallel(u, u_bar, p, f, tau, theta, n_bands)
+    else:
+        _rof_primal_serial(u, u_bar, p, f, tau, theta)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -173,11 +231,11 @@ def _masked_downsample_kernel(values, scale, out_sum, out_count):
                     out_count[ch, yc, xc] += 1.0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _upsample_flow_kernel(coarse, scale, out):
     hc, wc, n_comp = coarse.shape
     h, w = out.shape[0], out.shape[1]
-    for y in numba.prange(h):
+    for y in range(h):
         yc = min(max((y + 0.5) * scale - 0.5, 0.0), hc - 1.0)
         y0 = min(int(yc), hc - 1)
         y1 = min(y0 + 1, hc - 1)
@@ -317,7 +375,7 @@ def tv_denoise(
     n_bands = band_count()
     for _ in range(int(n_iterations)):
         _dual_ascent_kernel(u_bar, p, step, float(weight), n_bands)
-        _rof_primal_kernel(u, u_bar, p, f, step, 1.0)
+        _rof_primal_kernel(u, u_bar, p, f, step, 1.0, n_bands)
     return u, p
 
 
@@ -347,13 +405,16 @@ def masked_downsample(values: np.ndarray, scale: float) -> np.ndarray:
 
     Fine pixel ``(y, x)`` falls in coarse pixel ``(floor(scale y), floor(scale x))``;
     a coarse pixel is the mean of its defined fine pixels, and undefined
-    (NaN) when none is defined. Averaging keeps a locally linear surface
-    linear, with its value at the block centre (so a time-surface ramp keeps
-    its position and, per coarse pixel, a slope ``1/scale`` times steeper,
-    just as the flow gets ``scale`` times shorter); min or max would instead
-    shift every ramp by a fraction of a pixel towards its earliest or latest
-    end, and treating undefined pixels as zeros would mix "no event" into
-    the times.
+    (NaN) when none is defined. Undefined pixels must not count as zeros:
+    that would mix "no event" into the times. On a locally linear surface
+    the mean is the value at the block centre, the coarse pixel's own centre
+    in the convention of :func:`upsample_flow`, so a time-surface ramp keeps
+    its position and gets, per coarse pixel, ``1/scale`` times steeper, just
+    as the flow gets ``scale`` times shorter; the mean also averages out
+    some of the pixels' timing jitter. The max (the latest event of the
+    block, a time surface of coarse pixels) would put each value at a
+    corner that depends on the direction of motion, half a fine pixel off
+    the centre, and keep every pixel's jitter.
 
     Parameters
     ----------

@@ -28,12 +28,15 @@ Options, all off by default:
   filter) and do not move the reference: they model spurious read-outs, not
   changes of the photoreceptor.
 
-Determinism: a two-pass numba kernel (count events per row, prefix sum, fill)
-writes each pixel's events, in time order, at a fixed offset, so the output
-does not depend on the number of threads; a stable sort by time then orders
-the chunk, ties broken by pixel index ``y * width + x``. All random draws come
-from one ``numpy.random.Generator`` in a fixed order: the same seed gives the
-same events, bit for bit.
+Determinism: one serial numba pass, row by row, writes each pixel's events in
+time order, pixels in index order; a stable sort by time then orders the
+chunk, ties broken by pixel index ``y * width + x`` (then by the order the
+pixel emitted them). All random draws come from one
+``numpy.random.Generator`` in a fixed order: the same seed gives the same
+events, bit for bit. The kernels use no threads: on the shared 2-core
+machine this was written on, numba's OpenMP parallel regions ran up to ten
+times slower than serial code whenever another process was busy, and a serial
+pass is deterministic by construction.
 """
 
 from __future__ import annotations
@@ -141,7 +144,8 @@ def log_intensity(image: np.ndarray, eps: float = DEFAULT_LOG_EPS) -> np.ndarray
     if not (np.isfinite(eps) and eps > 0):
         raise ValueError(f"eps must be a finite number > 0, got {eps!r}")
     image = _as_real_array(image, "image")
-    _check_nonnegative(image, "image")
+    if image.size:
+        _check_intensity(image, "image")
     out = np.add(image, eps, dtype=np.float64)
     return np.log(out, out=out)
 
@@ -195,19 +199,13 @@ class PixelModel:
         self._reference = np.zeros(shape)
         self._last_event_time = np.full(shape, -np.inf)
         self._time: float | None = None
+        self._row_is_active = np.empty(self._width, np.bool_)
         self._row_active = np.empty(self._width, np.int64)
         self._row_reference = np.empty(self._width, np.float64)
         self._row_last_event = np.empty(self._width, np.float64)
         capacity = self._height * self._width
-        self._buffers = [
-            np.empty(capacity, COORD_DTYPE), np.empty(capacity, COORD_DTYPE),
-            np.empty(capacity, np.float64), np.empty(capacity, POLARITY_DTYPE),
-        ]
-        self._no_noise = (
-            np.zeros(self._height * self._width + 1, np.int64),
-            np.empty(0, np.float64),
-            np.empty(0, POLARITY_DTYPE),
-        )
+        self._buffers = [np.empty(capacity, np.int64), np.empty(capacity, np.float64)]
+        self._no_noise = (np.zeros(1, np.int64), np.empty(0, np.float64), np.empty(0, POLARITY_DTYPE))
 
     @property
     def config(self) -> SensorConfig:
@@ -297,18 +295,17 @@ class PixelModel:
         return t
 
     def _load_log(self, out: np.ndarray, image: np.ndarray, name: str, from_log: bool) -> None:
+        """Validate a sample and write its log intensity (float64) into ``out``."""
         image = _as_real_array(image, name)
         if image.shape != self.shape:
             raise ValueError(f"{name} has shape {image.shape}, expected the sensor shape {self.shape}")
         if from_log:
+            _check_finite(image, name)
             np.copyto(out, image)
         else:
-            _check_nonnegative(image, name)
+            _check_intensity(image, name)
             np.add(image, self._config.log_eps, out=out, dtype=np.float64)
             np.log(out, out=out)
-        if not np.isfinite(out).all():
-            y, x = np.argwhere(~np.isfinite(out))[0]
-            raise ValueError(f"{name} must be finite, got {image[y, x]!r} at (y={y}, x={x})")
 
     def _advance(self, t: float) -> Events:
         t_prev = self._time
@@ -325,7 +322,8 @@ class PixelModel:
             self._threshold_pos, self._threshold_neg,
             t_prev, t, self._config.leak_rate * (t - t_prev), self._config.refractory_period,
             noise_offsets, noise_t, noise_p,
-            self._row_active, self._row_reference, self._row_last_event, *self._buffers,
+            self._row_is_active, self._row_active, self._row_reference, self._row_last_event,
+            *self._buffers,
         )
         self._log_prev, self._log_next = self._log_next, self._log_prev
         self._time = t
@@ -378,13 +376,27 @@ def _as_real_array(image: np.ndarray, name: str) -> np.ndarray:
     return image
 
 
-def _check_nonnegative(image: np.ndarray, name: str) -> None:
-    if image.size and not image.min() >= 0:  # also catches NaN
-        y, x = np.argwhere(~(image >= 0))[0]
-        raise ValueError(f"{name} must hold intensities >= 0, got {image[y, x]!r} at (y={y}, x={x})")
+def _check_intensity(image: np.ndarray, name: str) -> None:
+    """Raise unless every value is finite and >= 0 (two reductions; NaN fails the first)."""
+    if not (image.min() >= 0 and image.max() < np.inf):
+        y, x = np.argwhere(~((image >= 0) & (image < np.inf)))[0]
+        raise ValueError(f"{name} must hold finite intensities >= 0, got {image[y, x].item()!r} at (y={y}, x={x})")
+
+
+def _check_finite(image: np.ndarray, name: str) -> None:
+    """Raise unless every value is finite."""
+    if not (np.isfinite(image.min()) and np.isfinite(image.max())):
+        y, x = np.argwhere(~np.isfinite(image))[0]
+        raise ValueError(f"{name} must be finite, got {image[y, x].item()!r} at (y={y}, x={x})")
 
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+# Inside the kernels an event's pixel and polarity travel as one int64 word,
+# (y << 32) | (x << 16) | (1 if ON else 0), so that sorting moves two arrays.
+_Y_SHIFT = 32
+_X_SHIFT = 16
+_X_MASK = 0xFFFF
 
 
 @numba.njit(inline="always", **_JIT)
@@ -394,7 +406,7 @@ def _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now):
 
 
 @numba.njit(inline="always", **_JIT)
-def _emit(t_event, polarity, t_last, refractory, n, out_t, out_p):
+def _emit(word, t_event, t_last, refractory, n, out_word, out_t):
     """Emit an event unless it falls in the refractory period; returns ``(n, t_last)``.
 
     Writes only while ``n`` is inside the buffers, so the caller can count
@@ -403,23 +415,25 @@ def _emit(t_event, polarity, t_last, refractory, n, out_t, out_p):
     if t_event - t_last < refractory:
         return n, t_last
     if n < out_t.shape[0]:
+        out_word[n] = word
         out_t[n] = t_event
-        out_p[n] = polarity
     return n + 1, t_event
 
 
 @numba.njit(**_JIT)
 def _noisy_pixel_events(
-    l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last, refractory,
-    noise_t, noise_p, j0, j1, n, out_t, out_p,
+    pixel_word, l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last, refractory,
+    noise_t, noise_p, j0, j1, n, out_word, out_t,
 ):
     """Events of a pixel with noise events ``noise_t[j0:j1]`` (sorted) in the interval.
 
-    Crossings and noise events are merged in time order (a crossing first on
-    a tie) before the refractory filter; noise does not move the reference.
-    Returns ``(n, reference, t_last)``.
+    Crossings (``direction`` +1, -1, or 0 for none) and noise events are
+    merged in time order, a crossing first on a tie, before the refractory
+    filter; noise does not move the reference. Returns ``(n, reference,
+    t_last)``.
     """
     time_per_log = (t_now - t_prev) / (l1_eff - l0)
+    crossing_word = pixel_word | np.int64(direction > 0)
     level = ref + step
     crossing_t = np.inf
     if direction != 0 and (level - l1_eff) * direction <= 0:
@@ -428,14 +442,15 @@ def _noisy_pixel_events(
     noise_next = noise_t[j] if j < j1 else np.inf
     while min(crossing_t, noise_next) < np.inf:
         if crossing_t <= noise_next:
-            n, t_last = _emit(crossing_t, direction, t_last, refractory, n, out_t, out_p)
+            n, t_last = _emit(crossing_word, crossing_t, t_last, refractory, n, out_word, out_t)
             ref = level
             level = ref + step
             crossing_t = np.inf
             if (level - l1_eff) * direction <= 0:
                 crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
         else:
-            n, t_last = _emit(noise_next, noise_p[j], t_last, refractory, n, out_t, out_p)
+            noise_word = pixel_word | np.int64(noise_p[j] > 0)
+            n, t_last = _emit(noise_word, noise_next, t_last, refractory, n, out_word, out_t)
             j += 1
             noise_next = noise_t[j] if j < j1 else np.inf
     return n, ref, t_last
@@ -452,7 +467,7 @@ def _grow(buffer, needed):
 def _step_kernel(
     log_prev, log_next, reference, last_event_time, threshold_pos, threshold_neg,
     t_prev, t_now, leak_dt, refractory, noise_offsets, noise_t, noise_p,
-    row_active, row_reference, row_last_event, out_x, out_y, out_t, out_p,
+    row_is_active, row_active, row_reference, row_last_event, out_word, out_t,
 ):
     """Advance every pixel from ``t_prev`` to ``t_now``: one serial pass, row by row.
 
@@ -463,29 +478,32 @@ def _step_kernel(
     those pixels are written in pixel order, each pixel's in time order, and
     the row's new state is committed. If the buffers fill up, the row is
     redone with larger ones (the state is committed only after), so the
-    output never depends on the buffer size. Returns ``(n, out_x, out_y,
-    out_t, out_p)``, the events in ``[:n]`` of the (possibly new) buffers.
+    output never depends on the buffer size. Returns ``(n, out_word,
+    out_t)``, the events in ``[:n]`` of the (possibly new) buffers.
     """
     height, width = log_prev.shape
     t_first = np.nextafter(t_prev, np.inf)
     has_noise = noise_t.shape[0] > 0
     n = 0
     for y in range(height):
-        n_active = 0
         for x in range(width):
             cp = threshold_pos[y, x]
             drift = cp * leak_dt
             ref = reference[y, x]
             l1_eff = log_next[y, x] + drift
-            is_active = (ref + cp <= l1_eff) | (ref - threshold_neg[y, x] >= l1_eff)
-            if has_noise:
-                is_active |= noise_offsets[y * width + x + 1] > noise_offsets[y * width + x]
-            row_active[n_active] = x
-            n_active += is_active
+            row_is_active[x] = (ref + cp <= l1_eff) | (ref - threshold_neg[y, x] >= l1_eff)
             row_reference[x] = ref - drift
+        if has_noise:
+            for x in range(width):
+                row_is_active[x] |= noise_offsets[y * width + x + 1] > noise_offsets[y * width + x]
+        n_active = 0
+        for x in range(width):
+            row_active[n_active] = x
+            n_active += row_is_active[x]
         n_row_start = n
         while True:
             n = n_row_start
+            capacity = out_t.shape[0]
             for a in range(n_active):
                 x = row_active[a]
                 cp = threshold_pos[y, x]
@@ -494,89 +512,111 @@ def _step_kernel(
                 l1_eff = log_next[y, x] + drift
                 ref = reference[y, x]
                 t_last = last_event_time[y, x]
-                direction, step = (1, cp) if l1_eff > l0 else (-1, -threshold_neg[y, x])
-                n_pixel_start = n
-                j0, j1 = noise_offsets[y * width + x], noise_offsets[y * width + x + 1]
+                rising = l1_eff > l0
+                step = cp if rising else -threshold_neg[y, x]
+                direction = 1 if rising else -1
+                pixel_word = (y << _Y_SHIFT) | (x << _X_SHIFT)
+                j0 = j1 = 0
+                if has_noise:
+                    j0, j1 = noise_offsets[y * width + x], noise_offsets[y * width + x + 1]
                 if j0 == j1 and l1_eff != l0:
+                    # The first crossing without branches (most pixels have one), the rest in a loop.
+                    word = pixel_word | np.int64(rising)
                     time_per_log = (t_now - t_prev) / (l1_eff - l0)
                     level = ref + step
-                    while (level - l1_eff) * direction <= 0:
+                    crossed = (level - l1_eff) * direction <= 0
+                    crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
+                    keep = crossed & (crossing_t - t_last >= refractory)
+                    if n < capacity:
+                        out_word[n] = word
+                        out_t[n] = crossing_t
+                    n += keep
+                    t_last = crossing_t if keep else t_last
+                    ref = level if crossed else ref
+                    level = ref + step
+                    while crossed and (level - l1_eff) * direction <= 0:
                         crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
-                        n, t_last = _emit(crossing_t, direction, t_last, refractory, n, out_t, out_p)
-                        ref = level
+                        n_before = n
+                        n, t_last = _emit(word, crossing_t, t_last, refractory, n, out_word, out_t)
+                        ref = level if n > n_before else ref
                         level = ref + step
                 else:
-                    direction = 0 if l1_eff == l0 else direction
                     n, ref, t_last = _noisy_pixel_events(
-                        l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last,
-                        refractory, noise_t, noise_p, j0, j1, n, out_t, out_p,
+                        pixel_word, l0, l1_eff, ref, step, 0 if l1_eff == l0 else direction,
+                        t_prev, t_first, t_now, t_last, refractory,
+                        noise_t, noise_p, j0, j1, n, out_word, out_t,
                     )
                 row_reference[x] = ref - drift
                 row_last_event[a] = t_last
-                for e in range(n_pixel_start, min(n, out_t.shape[0])):
-                    out_x[e] = x
-                    out_y[e] = y
-            if n <= out_t.shape[0]:
+            if n <= capacity:
                 break
-            out_x, out_y = _grow(out_x, n), _grow(out_y, n)
-            out_t, out_p = _grow(out_t, n), _grow(out_p, n)
+            out_word, out_t = _grow(out_word, n), _grow(out_t, n)
         for x in range(width):
             reference[y, x] = row_reference[x]
         for a in range(n_active):
             last_event_time[y, row_active[a]] = row_last_event[a]
-    return n, out_x, out_y, out_t, out_p
+    return n, out_word, out_t
 
 
 @numba.njit(**_JIT)
-def _sort_by_time(x, y, t, p, t_start, t_end):
-    """Stable sort of events by time, all in ``(t_start, t_end]``.
+def _sort_by_time(word, t, t_start, t_end):
+    """Events sorted by time (stable), unpacked: ``(x, y, t, p)``.
 
-    Bucket sort: bucket ``floor((t - t_start) / (t_end - t_start) * n)`` is
-    monotone in ``t``, so a stable scatter into buckets followed by a stable
-    sort inside each bucket (insertion for small buckets, merge sort for
-    large ones) is a stable sort of the whole chunk, in O(n) for spread-out
-    times.
+    ``word`` and ``t`` hold events in ``(t_start, t_end]``. Bucket sort:
+    bucket ``floor((t - t_start) / (t_end - t_start) * n)`` is monotone in
+    ``t``, so a stable scatter into the buckets leaves only inversions inside
+    buckets. Buckets of more than ``_INSERTION_SORT_MAX`` events are
+    merge-sorted, then one stable insertion pass over the whole chunk orders
+    the small ones: O(n) for spread-out times, never worse than O(n log n)
+    plus ``_INSERTION_SORT_MAX`` moves per event.
     """
     n = t.shape[0]
-    sx = np.empty(n, x.dtype)
-    sy = np.empty(n, y.dtype)
-    st = np.empty(n, t.dtype)
-    sp = np.empty(n, p.dtype)
-    if n == 0:
-        return sx, sy, st, sp
-    scale = n / (t_end - t_start)
-    starts = np.zeros(n + 1, np.int64)
-    bucket = np.empty(n, np.int64)
+    sorted_word = np.empty(n, word.dtype)
+    sorted_t = np.empty(n, t.dtype)
+    if n > 0:
+        scale = n / (t_end - t_start)
+        ends = np.zeros(n + 1, np.int32)
+        bucket = np.empty(n, np.int32)
+        for i in range(n):
+            b = min(max(int((t[i] - t_start) * scale), 0), n - 1)
+            bucket[i] = b
+            ends[b + 1] += 1
+        has_large_bucket = False
+        for b in range(n):
+            has_large_bucket |= ends[b + 1] > _INSERTION_SORT_MAX
+            ends[b + 1] += ends[b]
+        for i in range(n):
+            k = ends[bucket[i]]
+            ends[bucket[i]] = k + 1
+            sorted_word[k] = word[i]
+            sorted_t[k] = t[i]
+        if has_large_bucket:  # ends[b] is now the end of bucket b
+            lo = 0
+            for b in range(n):
+                hi = ends[b]
+                if hi - lo > _INSERTION_SORT_MAX:
+                    order = np.argsort(sorted_t[lo:hi], kind="mergesort") + lo
+                    sorted_word[lo:hi] = sorted_word[order]
+                    sorted_t[lo:hi] = sorted_t[order]
+                lo = hi
+        for i in range(1, n):
+            ti = sorted_t[i]
+            if sorted_t[i - 1] <= ti:
+                continue
+            wi = sorted_word[i]
+            k = i - 1
+            while k >= 0 and sorted_t[k] > ti:
+                sorted_t[k + 1] = sorted_t[k]
+                sorted_word[k + 1] = sorted_word[k]
+                k -= 1
+            sorted_t[k + 1] = ti
+            sorted_word[k + 1] = wi
+    x = np.empty(n, np.uint16)
+    y = np.empty(n, np.uint16)
+    p = np.empty(n, np.int8)
     for i in range(n):
-        b = min(max(int((t[i] - t_start) * scale), 0), n - 1)
-        bucket[i] = b
-        starts[b + 1] += 1
-    for b in range(n):
-        starts[b + 1] += starts[b]
-    fill = starts[:n].copy()
-    for i in range(n):
-        k = fill[bucket[i]]
-        fill[bucket[i]] = k + 1
-        sx[k] = x[i]
-        sy[k] = y[i]
-        st[k] = t[i]
-        sp[k] = p[i]
-    for b in range(n):
-        lo, hi = starts[b], starts[b + 1]
-        if hi - lo <= 1:
-            continue
-        if hi - lo <= _INSERTION_SORT_MAX:
-            for i in range(lo + 1, hi):
-                ti, xi, yi, pi = st[i], sx[i], sy[i], sp[i]
-                k = i - 1
-                while k >= lo and st[k] > ti:
-                    st[k + 1], sx[k + 1], sy[k + 1], sp[k + 1] = st[k], sx[k], sy[k], sp[k]
-                    k -= 1
-                st[k + 1], sx[k + 1], sy[k + 1], sp[k + 1] = ti, xi, yi, pi
-        else:
-            order = np.argsort(st[lo:hi], kind="mergesort") + lo
-            st[lo:hi] = st[order]
-            sx[lo:hi] = sx[order]
-            sy[lo:hi] = sy[order]
-            sp[lo:hi] = sp[order]
-    return sx, sy, st, sp
+        w = sorted_word[i]
+        y[i] = w >> _Y_SHIFT
+        x[i] = (w >> _X_SHIFT) & _X_MASK
+        p[i] = 2 * (w & 1) - 1
+    return x, y, sorted_t, p

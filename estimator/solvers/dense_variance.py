@@ -1,0 +1,314 @@
+"""Dense optical flow by contrast maximisation with TV regularisation (the variance baseline).
+
+Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
+
+    E(u) = -Var(IWE(u)) / Var(IWE(0)) + lambda_tv * TV(u) / (H W),
+
+where ``IWE(u)`` is the image of the events of ``(t0 - tau, t0 + dt]`` warped
+to ``t0`` with each event's own pixel's flow, blurred by ``sigma`` px (the
+``"variance"`` loss of :mod:`estimator.losses.registry`, the window of the
+paper's baseline). Dividing by ``Var(IWE(0))`` makes the data term
+independent of the event count: it is minus the flow warp loss
+(:func:`estimator.metrics.flow_warp_loss`), ``-1`` at zero flow and lower
+where the image is sharper. Dividing TV by the pixel count makes
+``lambda_tv`` the price of a mean flow jump of one px/dt between neighbours
+against the whole image's relative contrast.
+
+The data term is not convex and has no proximal map, so the solver is
+proximal gradient (forward-backward): ``u <- prox_{s lambda TV}(u - s grad)``
+with the exact gradient of :func:`estimator.losses.variance.variance_loss`,
+the TV proximal map by :func:`estimator.solvers.tv.tv_denoise` (Chambolle-Pock
+on ROF, dual warm-started between steps) and the step ``s`` found by
+backtracking on the usual sufficient-decrease test (Beck and Teboulle,
+SIAM J. Imaging Sci. 2, 2009).
+
+Coarse to fine, but in the flow only: at level ``l`` the flow is constant
+on blocks of fine pixels (the cells of :func:`estimator.solvers.tv.pyramid_shapes`,
+fine pixel ``y -> floor(scale y)`` per level, as in
+:func:`estimator.solvers.tv.masked_downsample`), while the image of warped
+events stays at full resolution; the gradient of a block is the sum of its
+pixels' gradients (the exact adjoint), and its TV weight is ``lambda_tv``
+times the block side (a jump between two blocks is a jump across that many
+fine pixel edges). Binning the events into coarse pixels instead, the
+analogue of an image pyramid, aliases fine textures (a checkerboard of
+8 px squares is a uniform grey at 1/8 scale) and sends the variance to the
+wrong flow, so it would not be a fair baseline. The coarse levels therefore
+do not widen the basin of the variance; the start does: by default the best
+single global flow, found by the patch solver's grid search and refinement
+(:func:`estimator.solvers.patch.estimate_patch_flow`) over ``|u_x|, |u_y| <=
+global_search_radius`` px per dt on the full-resolution loss;
+``initial="zero"`` starts from zero flow instead. (A Gaussian scale space,
+the blur growing with the level, was tried too: it widens the basin but
+moves the optimum of a textured rectangle by 0.7 px per dt at 4 px blur.)
+
+Known behaviour, measured on the analytic scenes of the tests: one global
+motion is recovered exactly from the global start (which the dense steps
+then cannot improve); with two objects moving differently the global start
+is a compromise between them, and the dense steps either stall at a kink of
+the loss (the gradient is one-sided where events sit on pixel centres) or,
+from zero, collapse events; the variance loss's basin is a few tenths of a
+px per dt wide on sharp edges, so local steps cannot cross to the true
+flow. This is the baseline as specified, not a tuned competitor.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from estimator.losses.registry import make_loss
+from estimator.losses.variance import DEFAULT_VARIANCE_SIGMA, MIN_EVENTS
+from estimator.representation import select_window
+from estimator.solvers.dense_surface_matching import DenseResult, check_window
+from estimator.solvers.patch import estimate_patch_flow
+from estimator.solvers.tv import pyramid_shapes, tv_denoise, tv_norm
+
+__all__ = ["DEFAULT_VARIANCE_LAMBDA_TV", "DenseVarianceParams", "dense_variance_flow"]
+
+DEFAULT_VARIANCE_LAMBDA_TV = 10.0
+"""TV weight of the variance solver: 1 px/dt of jump at every pixel costs 10 times the zero-flow contrast.
+
+A per-pixel flow can raise the variance by piling events into a few pixels
+(event collapse, Shiba, Aoki and Gallego, Sensors 22, 2022); on the analytic
+two-object scene of the tests, TV weights from 0.05 to 1000 all let it
+happen to some extent (flow warp loss 1.2 to 3 times that of the true
+flow from a zero start), and 10 is about the least harmful there."""
+
+DEFAULT_N_STEPS = 15
+"""Proximal-gradient steps per pyramid level."""
+
+DEFAULT_N_TV_ITERATIONS = 10
+"""Primal-dual iterations of each TV proximal map (warm-started, so a few suffice)."""
+
+DEFAULT_GLOBAL_SEARCH_RADIUS = 8.0
+"""Half width of the square of single flows searched for the start, px per dt (full resolution)."""
+
+DEFAULT_GLOBAL_GRID_STEP = 0.5
+"""Spacing of the fine grid of that search, px per dt (full resolution)."""
+
+FIRST_STEP_MOVE = 0.5
+"""The first trial step moves no pixel's flow by more than this, level px per dt."""
+
+STEP_GROWTH = 1.5
+"""After an accepted step the next trial step is this much longer."""
+
+MIN_TRIAL_MOVE = 1e-3
+"""A level has converged when no trial step that moves some pixel's flow by at least this much
+(level px per dt) lowers the objective; backtracking halves the step until then."""
+
+GLOBAL_COARSE_STEPS = 4
+"""The start's search first scans the whole box at this many fine grid steps, then refines around the best."""
+
+INITIAL_FLOWS = ("global", "zero")
+"""Accepted values of :attr:`DenseVarianceParams.initial`."""
+
+
+@dataclass(frozen=True)
+class DenseVarianceParams:
+    """Parameters of :func:`dense_variance_flow`.
+
+    Attributes
+    ----------
+    lambda_tv : float
+        TV weight, ``> 0`` (see the module docstring for its unit).
+    n_steps : int
+        Proximal-gradient steps per level, ``>= 1``.
+    n_tv_iterations : int
+        Primal-dual iterations per TV proximal map, ``>= 1``.
+    n_levels : int
+        Pyramid levels, ``>= 1``.
+    pyramid_scale : float
+        Size ratio between levels, in (0, 1).
+    sigma : float
+        Blur of the image of warped events, px, ``>= 0``.
+    initial : {"global", "zero"}
+        Start from the best single flow at the coarsest level, or from zero.
+    global_search_radius, global_grid_step : float
+        Search box half width and fine grid step of that start, px per dt.
+    """
+
+    lambda_tv: float = DEFAULT_VARIANCE_LAMBDA_TV
+    n_steps: int = DEFAULT_N_STEPS
+    n_tv_iterations: int = DEFAULT_N_TV_ITERATIONS
+    n_levels: int = 4
+    pyramid_scale: float = 0.5
+    sigma: float = DEFAULT_VARIANCE_SIGMA
+    initial: str = "global"
+    global_search_radius: float = DEFAULT_GLOBAL_SEARCH_RADIUS
+    global_grid_step: float = DEFAULT_GLOBAL_GRID_STEP
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lambda_tv) and self.lambda_tv > 0):
+            raise ValueError(f"lambda_tv must be a finite number > 0, got {self.lambda_tv!r}")
+        for name in ("n_steps", "n_tv_iterations", "n_levels"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (0.0 < self.pyramid_scale < 1.0):
+            raise ValueError(f"pyramid_scale must be in (0, 1), got {self.pyramid_scale!r}")
+        if not (math.isfinite(self.sigma) and self.sigma >= 0):
+            raise ValueError(f"sigma must be a finite blur >= 0 px, got {self.sigma!r}")
+        if self.initial not in INITIAL_FLOWS:
+            raise ValueError(f"initial must be one of {INITIAL_FLOWS}, got {self.initial!r}")
+        if not (math.isfinite(self.global_search_radius) and self.global_search_radius > 0):
+            raise ValueError(f"global_search_radius must be > 0 px per dt, got {self.global_search_radius!r}")
+        if not (0 < self.global_grid_step <= self.global_search_radius):
+            raise ValueError(
+                "global_grid_step must be in (0, global_search_radius], got "
+                f"{self.global_grid_step!r} with radius {self.global_search_radius!r}"
+            )
+
+
+def _block_index(shape: tuple[int, int], shapes: list[tuple[int, int]], scale: float) -> list[np.ndarray]:
+    """For each level, the (H, W) int64 index of the block (flattened level pixel) of every fine pixel."""
+    h, w = shape
+    rows = np.arange(h)
+    cols = np.arange(w)
+    index = []
+    for lh, lw in shapes:
+        index.append(rows[:, None] * lw + cols[None, :])
+        rows = np.floor(rows * scale).astype(np.int64)
+        cols = np.floor(cols * scale).astype(np.int64)
+    return index
+
+
+class _BlockLoss:
+    """The full-resolution loss as a function of a flow constant on the blocks of one level."""
+
+    def __init__(self, loss, block: np.ndarray, level_shape: tuple[int, int]) -> None:
+        self.loss = loss
+        self.fine_shape = block.shape
+        self.block = block.reshape(-1)
+        self.level_shape = level_shape
+
+    def expand(self, flow: np.ndarray) -> np.ndarray:
+        """Level flow (h, w, 2) -> the fine flow (H, W, 2) it stands for."""
+        return flow.reshape(-1, 2)[self.block].reshape(self.fine_shape + (2,))
+
+    def __call__(self, flow: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = self.loss(self.expand(flow))
+        n = self.level_shape[0] * self.level_shape[1]
+        g = grad.reshape(-1, 2)
+        summed = np.stack([np.bincount(self.block, g[:, 0], n), np.bincount(self.block, g[:, 1], n)], axis=-1)
+        return value, summed.reshape(self.level_shape + (2,))
+
+
+def _proximal_gradient(
+    loss, flow: np.ndarray, norm: float, weight: float, params: DenseVarianceParams,
+) -> tuple[np.ndarray, dict]:
+    """Forward-backward steps on ``loss(u) / norm + weight TV(u)``, with backtracking."""
+    value, grad = loss(flow)
+    value /= norm
+    grad = grad / norm
+    largest = float(np.abs(grad).max())
+    step = FIRST_STEP_MOVE / largest if largest > 0 else 1.0
+    dual = None
+    evaluations = 1
+    steps = 0
+    converged = False
+    for _ in range(params.n_steps):
+        while True:
+            candidate, candidate_dual = tv_denoise(flow - step * grad, step * weight, params.n_tv_iterations, dual)
+            move = candidate - flow
+            if float(np.abs(move).max()) < MIN_TRIAL_MOVE:
+                converged = True
+                break
+            new_value, new_grad = loss(candidate)
+            evaluations += 1
+            new_value /= norm
+            if new_value <= value + float(np.sum(grad * move)) + float(np.sum(move * move)) / (2 * step):
+                break
+            step *= 0.5
+        if converged:
+            break
+        flow, dual, value, grad = candidate, candidate_dual, new_value, new_grad / norm
+        steps += 1
+        step *= STEP_GROWTH
+    return flow, {"steps": steps, "evaluations": evaluations, "objective": value + weight * tv_norm(flow)}
+
+
+def dense_variance_flow(
+    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
+    params: DenseVarianceParams = DenseVarianceParams(),
+) -> DenseResult:
+    """Dense flow maximising the variance of the image of warped events, with TV.
+
+    Parameters
+    ----------
+    events : object with ``x, y, t, p`` or tuple
+        Events (see :func:`estimator.representation.as_event_arrays`); those
+        in ``(t0 - tau, t0 + dt]`` are warped to ``t0``.
+    shape : (H, W)
+        Sensor size.
+    t0 : float
+        Reference time in seconds.
+    tau : float
+        Window in seconds, ``> dt``.
+    dt : float
+        Time unit of the flow in seconds, ``> 0``.
+    params : DenseVarianceParams
+        Solver parameters.
+
+    Returns
+    -------
+    DenseResult
+        ``flow`` (H, W, 2) float64 in px per ``dt``; ``data_mask``: pixels
+        with at least one event in the window. With fewer than
+        :data:`estimator.losses.variance.MIN_EVENTS` events the flow is zero.
+
+    Raises
+    ------
+    ValueError
+        For a bad shape, ``tau <= 0``, ``dt <= 0``, ``dt >= tau`` or a non-finite ``t0``.
+    """
+    h, w = check_window(shape, t0, tau, dt)
+    if not isinstance(params, DenseVarianceParams):
+        raise TypeError(f"params must be a DenseVarianceParams, got {type(params).__name__}")
+    start = time.perf_counter()
+    ev = select_window(events, (h, w), t0 - tau, t0 + dt)
+    data_mask = np.zeros((h, w), bool)
+    data_mask[ev.y, ev.x] = True
+    info: dict[str, Any] = {"n_events": int(ev.t.shape[0])}
+    if ev.t.shape[0] < MIN_EVENTS:
+        info.update(level_shapes=[(h, w)], total_iterations=0, total_s=time.perf_counter() - start)
+        return DenseResult(flow=np.zeros((h, w, 2)), data_mask=data_mask, info=info)
+
+    scale = params.pyramid_scale
+    shapes = pyramid_shapes((h, w), params.n_levels, scale)
+    blocks = _block_index((h, w), shapes, scale)
+    loss = make_loss("variance", ev, (h, w), t0, tau, dt, sigma=params.sigma)
+    zero_value, _ = loss(np.zeros(2))
+    norm = -zero_value if zero_value < 0 else 1.0
+    start_flow = np.zeros(2)
+    if params.initial == "global":
+        start_flow = estimate_patch_flow(
+            loss, search_radius=params.global_search_radius, grid_step=params.global_grid_step,
+            coarse_step=GLOBAL_COARSE_STEPS * params.global_grid_step,
+        ).flow
+        info["global_flow"] = [float(c) for c in start_flow]
+    coarsest = len(shapes) - 1
+    flow = np.broadcast_to(start_flow, shapes[coarsest] + (2,)).copy()
+    level_info = []
+    for level in range(coarsest, -1, -1):
+        level_start = time.perf_counter()
+        lh, lw = shapes[level]
+        if flow.shape[:2] != (lh, lw):  # the same fine field, on the finer blocks
+            parent_rows = np.floor(np.arange(lh) * scale).astype(np.int64)
+            parent_cols = np.floor(np.arange(lw) * scale).astype(np.int64)
+            flow = np.ascontiguousarray(flow[parent_rows[:, None], parent_cols[None, :]])
+        block_loss = _BlockLoss(loss, blocks[level], (lh, lw))
+        block_side = (1.0 / scale) ** level
+        flow, stats = _proximal_gradient(block_loss, flow, norm, params.lambda_tv * block_side / (h * w), params)
+        stats["seconds"] = time.perf_counter() - level_start
+        level_info.append(stats)
+    info.update(
+        level_shapes=shapes,
+        levels=level_info[::-1],
+        total_iterations=sum(s["steps"] for s in level_info) * params.n_tv_iterations,
+        total_s=time.perf_counter() - start,
+    )
+    return DenseResult(flow=flow, data_mask=data_mask, info=info)

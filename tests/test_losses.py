@@ -1,0 +1,344 @@
+"""Laws of the losses: exact gradients, the time-surface identity, the variance maximum, the registry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from _analytic_events import translating_rectangle
+from estimator.losses import (
+    LOSSES, RHOS, available_losses, available_rhos, get_rho, make_loss, register_loss,
+    surface_matching_loss, variance_loss,
+)
+from estimator.representation import EventArrays, time_surfaces
+
+SHAPE = (7, 8)
+T0, TAU, DT = 0.1, 0.02, 0.004
+STEP = 1e-6
+"""Central-difference step in px per dt."""
+
+LOSS_CONFIGS = [("surface_matching", {"rho": rho}) for rho in sorted(RHOS)] + [
+    ("surface_matching", {"rho": "l1", "normalise": True}),
+    ("variance", {"sigma": 0.0}),
+    ("variance", {"sigma": 1.0}),
+]
+"""Every registered loss with every penalty, and the named options."""
+
+
+def test_every_registered_loss_is_checked():
+    assert {name for name, _ in LOSS_CONFIGS} == set(available_losses())
+    assert {opts["rho"] for _, opts in LOSS_CONFIGS if "rho" in opts} == set(available_rhos())
+
+
+@st.composite
+def windows(draw, shape=SHAPE, max_per_pixel=6):
+    """Random events around t0: random pixels, times in (t0 - tau, t0 + dt] and a bit beyond, polarities.
+
+    Up to ``max_per_pixel`` events per pixel, so that most surfaces are dense
+    enough for many pixels to have all four neighbours defined.
+    """
+    h, w = shape
+    n = draw(st.integers(2, max_per_pixel * h * w))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    return EventArrays(
+        rng.integers(0, w, n), rng.integers(0, h, n),
+        rng.uniform(T0 - TAU - DT, T0 + 2 * DT, n), rng.choice([-1, 1], n).astype(np.int8),
+    )
+
+
+def _offsets_away_from_kinks(draw, size):
+    """Flows whose fractional parts lie in [0.1, 0.9]: x + u stays inside one pixel cell for u +- STEP."""
+    whole = draw(st.lists(st.integers(-2, 2), min_size=size, max_size=size))
+    frac = draw(st.lists(st.floats(0.1, 0.9), min_size=size, max_size=size))
+    return np.array(whole, dtype=np.float64) + np.array(frac)
+
+
+def _warped_fraction_distance(events, flow, t_ref, dt):
+    """Smallest distance of any warped event coordinate to an integer (a kink of the bilinear votes)."""
+    per_event = flow if flow.ndim == 1 else flow[events.y, events.x]
+    scale = ((events.t - t_ref) / dt)[:, None]
+    warped = np.stack([events.x, events.y], axis=-1) - scale * per_event
+    return float(np.min(np.abs(warped - np.round(warped)))) if warped.size else 1.0
+
+
+def _central_differences(loss, flow):
+    grad = np.zeros_like(flow)
+    for index in np.ndindex(flow.shape):
+        bump = np.zeros_like(flow)
+        bump[index] = STEP
+        grad[index] = (loss(flow + bump)[0] - loss(flow - bump)[0]) / (2 * STEP)
+    return grad
+
+
+def _assert_gradient_exact(loss, flow):
+    # Between kinks each loss is smooth; central differences then err by about
+    # STEP**2 * f''' (below 1e-9 of the gradient scale here) plus rounding,
+    # 1e-16 * |f| / STEP (below 1e-9 too). A wrong factor, sign or missing
+    # term shows up at order 1.
+    value, grad = loss(flow)
+    assert np.isfinite(value)
+    assert grad.shape == flow.shape
+    numeric = _central_differences(loss, flow)
+    assume(np.any(numeric != 0))  # a window with no terms would check nothing
+    scale = max(np.max(np.abs(numeric)), 1e-12)
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-6 * scale)
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@given(events=windows(), data=st.data())
+def test_gradient_of_single_flow_matches_central_differences(name, options, events, data):
+    flow = _offsets_away_from_kinks(data.draw, 2)
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    if name == "variance":
+        for sign in (-1, 1):
+            assume(_warped_fraction_distance(events, flow + sign * STEP, T0, DT) > 1e-4)
+    _assert_gradient_exact(loss, flow)
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@given(events=windows(shape=(5, 6)), data=st.data())
+def test_gradient_of_per_pixel_flow_matches_central_differences(name, options, events, data):
+    flow = _offsets_away_from_kinks(data.draw, 5 * 6 * 2).reshape(5, 6, 2) * 0.5
+    loss = make_loss(name, events, (5, 6), T0, TAU, DT, **options)
+    if name == "variance":
+        assume(_warped_fraction_distance(events, flow, T0, DT) > 1e-4)
+    else:
+        frac = flow - np.floor(flow)
+        assume(np.all((frac > 1e-3) & (frac < 1 - 1e-3)))
+    _assert_gradient_exact(loss, flow)
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@given(events=windows(), flow=st.tuples(st.floats(-3, 3), st.floats(-3, 3)))
+def test_per_pixel_gradient_sums_to_the_single_flow_gradient(name, options, events, flow):
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    single_value, single_grad = loss(np.array(flow))
+    field_value, field_grad = loss(np.broadcast_to(np.array(flow), SHAPE + (2,)))
+    assert field_value == pytest.approx(single_value, rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(field_grad.sum(axis=(0, 1)), single_grad, rtol=1e-9, atol=1e-12)
+
+
+def _reference_surface_matching(surface, shifted, flow, rho):
+    """The documented rule, written plainly: terms where S is defined and all four neighbours
+    of the cell x + floor(u) are, weighted by the fractions of u."""
+    h, w = surface.shape
+    total, terms = 0.0, 0
+    whole = np.floor(flow)
+    fx, fy = flow - whole
+    for c, y, x in zip(*np.nonzero(surface.defined)):
+        i0, j0 = x + int(whole[0]), y + int(whole[1])
+        if i0 < 0 or j0 < 0 or i0 + 1 >= w or j0 + 1 >= h:
+            continue
+        block = shifted.values[c, j0:j0 + 2, i0:i0 + 2]
+        if np.isnan(block).any():
+            continue
+        weights = np.array([[(1 - fx) * (1 - fy), fx * (1 - fy)], [(1 - fx) * fy, fx * fy]])
+        total += float(RHOS[rho](np.sum(weights * block) - surface.values[c, y, x])[0])
+        terms += 1
+    return total, terms
+
+
+@pytest.mark.parametrize("rho", sorted(RHOS))
+@given(events=windows(), flow=st.tuples(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5)))
+def test_surface_matching_follows_the_documented_term_rule(rho, events, flow):
+    surface = time_surfaces(events, SHAPE, T0, TAU)
+    shifted = time_surfaces(events, SHAPE, T0 + DT, TAU)
+    expected, terms = _reference_surface_matching(surface, shifted, np.array(flow), rho)
+    value, _ = surface_matching_loss(surface, shifted, np.array(flow), rho=rho)
+    assert value == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    mean, _ = surface_matching_loss(surface, shifted, np.array(flow), rho=rho, normalise=True)
+    assert mean == pytest.approx(expected / terms if terms else 0.0, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@given(
+    events=windows(),
+    grid_u=st.lists(st.floats(-3, 3), min_size=1, max_size=5),
+    grid_v=st.lists(st.floats(-3, 3), min_size=1, max_size=4),
+)
+def test_batched_grid_equals_one_call_per_flow(name, options, events, grid_u, grid_v):
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    batched = loss.evaluate_grid(np.array(grid_u), np.array(grid_v))
+    one_by_one = np.array([[loss(np.array([u, v]))[0] for u in grid_u] for v in grid_v])
+    np.testing.assert_allclose(batched, one_by_one, rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@pytest.mark.parametrize("far", [50.0, 1e12, -1e300])
+def test_flows_far_beyond_the_image_give_finite_losses(name, options, far):
+    events = EventArrays(
+        np.arange(40) % 8, np.arange(40) % 7, np.linspace(T0 - TAU, T0 + DT, 40), np.ones(40, np.int8),
+    )
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    for flow in (np.array([far, 0.5]), np.array([0.5, far]), np.full(SHAPE + (2,), far)):
+        value, grad = loss(flow)
+        assert np.isfinite(value) and np.all(np.isfinite(grad))
+        if name == "surface_matching":
+            assert value == 0.0
+    grid = loss.evaluate_grid(np.array([far, 0.0]), np.array([0.25, far]))
+    assert np.all(np.isfinite(grid))
+    if name == "surface_matching":
+        assert grid[0, 0] == 0.0 and grid[1, 1] == 0.0
+
+
+# -- the time-surface identity ---------------------------------------------------------------------------------------
+
+# Dyadic times (t0, dt, tau powers of two, edges on half pixels, speeds 2 and 1 px per dt): every
+# timestamp and every surface value is exact in float64, so the identity holds bit for bit.
+EXACT_T0, EXACT_DT, EXACT_TAU = 0.25, 2.0**-8, 2.0**-5
+EXACT_SHAPE = (48, 48)
+EXACT_FLOW = (2, -1)
+
+
+def _exact_rectangle_events():
+    velocity = (EXACT_FLOW[0] / EXACT_DT, EXACT_FLOW[1] / EXACT_DT)
+    return translating_rectangle(
+        EXACT_SHAPE, (24.5, 16.5, 34.5, 26.5), velocity, 0.0, EXACT_T0 + 2 * EXACT_DT, t_corners=EXACT_T0,
+    )
+
+
+def test_shifted_surface_at_x_plus_u_equals_surface_at_x_for_integer_flow():
+    events = _exact_rectangle_events()
+    surface = time_surfaces(events, EXACT_SHAPE, EXACT_T0, EXACT_TAU).values
+    shifted = time_surfaces(events, EXACT_SHAPE, EXACT_T0 + EXACT_DT, EXACT_TAU).values
+    u, v = EXACT_FLOW
+    h, w = EXACT_SHAPE
+    here = surface[:, max(0, -v):h - max(0, v), max(0, -u):w - max(0, u)]
+    there = shifted[:, max(0, v):h + min(0, v), max(0, u):w + min(0, u)]
+    both = ~np.isnan(here) & ~np.isnan(there)
+    assert both.sum() > 200
+    np.testing.assert_array_equal(there[both], here[both])
+    # Where S is defined, S' at x + u is too (the pattern at x + u one dt later is the same).
+    assert np.all(~np.isnan(there[~np.isnan(here)]))
+
+
+@pytest.mark.parametrize("rho", sorted(RHOS))
+def test_surface_matching_loss_is_zero_at_true_integer_flow_and_positive_at_others(rho):
+    loss = make_loss("surface_matching", _exact_rectangle_events(), EXACT_SHAPE, EXACT_T0, EXACT_TAU, EXACT_DT, rho=rho)
+    offsets = np.arange(-3, 4)
+    values = {(int(du), int(dv)): loss(np.array(EXACT_FLOW) + [du, dv])[0] for du in offsets for dv in offsets}
+    assert values.pop((0, 0)) == 0.0
+    assert min(values.values()) > 0.0
+
+
+# -- the variance maximum --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("flow", [(2.0, -1.0), (1.3, -0.7), (-0.6, 0.45)])
+@pytest.mark.parametrize("sigma", [0.0, 1.0])
+def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
+    # A rectangle that stays inside the image over the whole window (no votes lost at the border).
+    velocity = (flow[0] / DT, flow[1] / DT)
+    events = translating_rectangle((48, 48), (19.0, 19.0, 29.0, 29.0), velocity, 0.0, T0 + 2 * DT, t_corners=T0)
+    loss = make_loss("variance", events, (48, 48), T0, 0.04, DT, sigma=sigma)
+    at_truth = loss(np.array(flow))[0]
+    for offset in [(0.1, 0), (-0.1, 0), (0, 0.1), (0, -0.1), (0.3, 0.3), (-0.5, 0.2), (1, -1)]:
+        assert loss(np.array(flow) + offset)[0] > at_truth
+
+
+# -- degenerate windows ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
+@pytest.mark.parametrize("n_events", [0, 1])
+def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, options, n_events):
+    events = EventArrays(np.full(n_events, 3), np.full(n_events, 2), np.full(n_events, T0 - DT), np.ones(n_events, np.int8))
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    for flow in (np.array([0.3, -1.2]), np.full(SHAPE + (2,), 0.7)):
+        value, grad = loss(flow)
+        assert value == 0.0
+        assert np.array_equal(grad, np.zeros_like(flow))
+    assert np.array_equal(loss.evaluate_grid(np.array([0.0, 1.5]), np.array([-1.0])), np.zeros((1, 2)))
+
+
+def test_variance_loss_function_matches_the_registry_entry():
+    events = translating_rectangle((20, 20), (5.0, 5.0, 12.0, 12.0), (200.0, 100.0), 0.0, T0 + DT, t_corners=T0)
+    direct = variance_loss(events, (20, 20), T0, DT, np.array([0.8, 0.4]), T0 - TAU, T0 + DT, sigma=1.0)
+    registered = make_loss("variance", events, (20, 20), T0, TAU, DT, sigma=1.0)(np.array([0.8, 0.4]))
+    assert direct[0] == registered[0]
+    np.testing.assert_array_equal(direct[1], registered[1])
+
+
+# -- the penalties ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(RHOS))
+def test_penalty_is_zero_at_zero_even_and_its_derivative_is_exact(name):
+    rho = get_rho(name)
+    r = np.linspace(-0.01, 0.01, 41)
+    value, derivative = rho(r)
+    assert rho(np.zeros(1))[0][0] == 0.0
+    np.testing.assert_array_equal(value, rho(-r)[0])
+    assert np.all(value >= 0)
+    h = 1e-9
+    numeric = (rho(r + h)[0] - rho(r - h)[0]) / (2 * h)
+    np.testing.assert_allclose(derivative, numeric, rtol=1e-5, atol=1e-6)
+
+
+def test_l1_penalty_is_absolute_value_beyond_its_smoothing_band():
+    value, derivative = get_rho("l1")(np.array([-0.003, 0.001, 0.02]))
+    np.testing.assert_allclose(value, [0.003, 0.001, 0.02], rtol=0.02)
+    np.testing.assert_allclose(derivative, [-1, 1, 1], rtol=1e-3)
+
+
+# -- bad input -------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("changes", "named"),
+    [
+        ({"tau": 0.0}, "tau"), ({"tau": -0.01}, "tau"), ({"dt": 0.0}, "dt"), ({"dt": -0.001}, "dt"),
+        ({"dt": 0.02}, "dt=0.02"), ({"dt": 0.03}, "dt=0.03"), ({"shape": (0, 5)}, r"\(0, 5\)"),
+        ({"name": "contrast"}, "'contrast'"), ({"t0": np.nan}, "t0"),
+    ],
+)
+def test_make_loss_rejects_bad_input_naming_the_value(changes, named):
+    arguments = {"name": "surface_matching", "shape": SHAPE, "t0": T0, "tau": TAU, "dt": DT} | changes
+    events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
+    with pytest.raises(ValueError, match=named):
+        make_loss(arguments.pop("name"), events, **arguments)
+
+
+def test_unknown_loss_error_lists_the_known_names():
+    with pytest.raises(ValueError, match="surface_matching.*variance"):
+        make_loss("nope", EventArrays(*(np.zeros(0),) * 4), SHAPE, T0, TAU, DT)
+
+
+def test_unknown_option_and_unknown_rho_are_named():
+    events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
+    with pytest.raises(TypeError, match="'sigma'"):
+        make_loss("surface_matching", events, SHAPE, T0, TAU, DT, sigma=1.0)
+    with pytest.raises(ValueError, match="'huber'"):
+        make_loss("surface_matching", events, SHAPE, T0, TAU, DT, rho="huber")
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+@pytest.mark.parametrize("shape", [(3,), (2, 2), (SHAPE[0], SHAPE[1] + 1, 2), (SHAPE[0], SHAPE[1], 3)])
+def test_wrong_flow_shape_is_named(name, shape):
+    events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
+    loss = make_loss(name, events, SHAPE, T0, TAU, DT)
+    with pytest.raises(ValueError, match=str(shape).replace("(", r"\(").replace(")", r"\)")):
+        loss(np.zeros(shape))
+
+
+def test_register_loss_adds_a_builder_and_refuses_a_taken_name():
+    @register_loss("test_constant")
+    def _constant(events, shape, t0, tau, dt, level=1.0):
+        class Constant:
+            name = "test_constant"
+
+            def __call__(self, flow):
+                return level, np.zeros_like(np.asarray(flow, dtype=float))
+
+        return Constant()
+
+    try:
+        assert "test_constant" in available_losses()
+        loss = make_loss("test_constant", EventArrays(*(np.zeros(0),) * 4), SHAPE, T0, TAU, DT, level=2.0)
+        assert loss(np.zeros(2))[0] == 2.0
+        with pytest.raises(ValueError, match="test_constant"):
+            register_loss("test_constant")(_constant)
+    finally:
+        del LOSSES["test_constant"]

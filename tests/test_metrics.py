@@ -1,0 +1,162 @@
+"""Flow metrics and flow units: the laws they must obey."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from _dense_analytic import checkerboard_events
+from estimator.metrics import (
+    OUTLIER_RELATIVE,
+    OUTLIER_THRESHOLD_PX,
+    FlowMetrics,
+    angular_error,
+    average_endpoint_error,
+    endpoint_error,
+    evaluate_flow,
+    event_mask,
+    flow_warp_loss,
+    outlier_percentage,
+)
+from estimator.representation import EventArrays
+from estimator.units import from_velocity, to_displacement, to_velocity
+
+_component = st.floats(-50, 50, allow_nan=False, width=64)
+_flows = arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 6), st.just(2)), elements=_component)
+
+
+@given(_flows)
+def test_identical_flows_have_zero_error(flow):
+    mask = np.ones(flow.shape[:2], bool)
+    assert average_endpoint_error(flow, flow, mask) == 0.0
+    assert outlier_percentage(flow, flow, mask) == 0.0
+    assert angular_error(flow, flow, mask) == pytest.approx(0.0, abs=1e-6)
+
+
+@given(_flows, st.floats(-10, 10), st.floats(-10, 10))
+def test_endpoint_error_of_a_constant_offset_is_its_length(flow, dx, dy):
+    error = endpoint_error(flow + np.array([dx, dy]), flow)
+    np.testing.assert_allclose(error, np.hypot(dx, dy), rtol=1e-9, atol=1e-9)
+
+
+def test_endpoint_error_is_nan_outside_the_mask():
+    flow = np.zeros((2, 3, 2))
+    gt = np.ones((2, 3, 2))
+    mask = np.array([[True, False, True], [False, True, True]])
+    error = endpoint_error(flow, gt, mask)
+    assert np.all(np.isnan(error[~mask]))
+    np.testing.assert_allclose(error[mask], np.sqrt(2))
+
+
+def test_outliers_follow_the_kitti_rule():
+    gt = np.zeros((1, 4, 2))
+    gt[0, :, 0] = [10.0, 100.0, 10.0, 0.0]
+    flow = gt.copy()
+    flow[0, 0, 0] += 3.5  # EE 3.5 > 3 and > 5 % of 10: outlier
+    flow[0, 1, 0] += 3.5  # EE 3.5 > 3 but < 5 % of 100: not an outlier
+    flow[0, 2, 0] += 2.9  # EE below 3 px: not an outlier
+    flow[0, 3, 1] += 3.01  # zero ground truth, EE > 3: outlier
+    mask = np.ones((1, 4), bool)
+    assert outlier_percentage(flow, gt, mask) == pytest.approx(50.0)
+    assert OUTLIER_THRESHOLD_PX == 3.0 and OUTLIER_RELATIVE == 0.05
+
+
+@given(st.floats(-20, 20), st.floats(-20, 20))
+def test_angular_error_of_opposite_flows_matches_the_formula(u, v):
+    g2 = u * u + v * v
+    gt = np.array([[[u, v]]])
+    expected = np.degrees(np.arccos((1 - g2) / (1 + g2)))
+    assert angular_error(-gt, gt, np.ones((1, 1), bool)) == pytest.approx(expected, abs=1e-6)
+
+
+def test_angular_error_of_a_right_angle_in_space_time():
+    # (1, 0, 1) and (-1, 0, 1) are perpendicular: 90 degrees
+    assert angular_error(np.array([[[1.0, 0.0]]]), np.array([[[-1.0, 0.0]]]), None) == pytest.approx(90.0)
+
+
+def test_metrics_ignore_masked_and_non_finite_pixels():
+    gt = np.zeros((2, 2, 2))
+    flow = np.zeros((2, 2, 2))
+    flow[0, 0] = [100.0, 0.0]  # masked out
+    flow[0, 1] = [np.nan, 0.0]  # not finite
+    flow[1, 0] = [1.0, 0.0]
+    mask = np.array([[False, True], [True, True]])
+    metrics = evaluate_flow(flow, gt, mask)
+    assert metrics == FlowMetrics(aee=0.5, outlier_pct=0.0, angular_error_deg=pytest.approx(22.5), n_pixels=2)
+
+
+def test_metrics_over_no_pixel_are_nan():
+    metrics = evaluate_flow(np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.zeros((2, 2), bool))
+    assert metrics.n_pixels == 0
+    assert np.isnan(metrics.aee) and np.isnan(metrics.outlier_pct) and np.isnan(metrics.angular_error_deg)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: average_endpoint_error(np.zeros((3, 4, 2)), np.zeros((3, 4, 2)), np.ones((4, 3), bool)),
+        lambda: outlier_percentage(np.zeros((3, 4, 2)), np.zeros((3, 5, 2)), None),
+        lambda: angular_error(np.zeros((3, 4)), np.zeros((3, 4)), None),
+        lambda: endpoint_error(np.zeros((3, 4, 2)), np.zeros((3, 4, 2)), np.ones((3, 4))),
+    ],
+    ids=["mask-shape", "gt-shape", "flow-shape", "mask-dtype"],
+)
+def test_wrong_shapes_are_rejected_with_their_shapes(call):
+    with pytest.raises(ValueError, match=r"\(|bool"):
+        call()
+
+
+def test_mask_error_names_both_shapes():
+    with pytest.raises(ValueError, match=r"\(3, 4\).*\(4, 3\)"):
+        average_endpoint_error(np.zeros((3, 4, 2)), np.zeros((3, 4, 2)), np.ones((4, 3), bool))
+
+
+def test_event_mask_marks_pixels_with_events_in_the_half_open_window():
+    events = EventArrays(
+        np.array([0, 1, 2, 3]), np.array([0, 0, 1, 1]), np.array([1.0, 1.5, 2.0, 2.5]), np.ones(4, np.int8),
+    )
+    mask = event_mask(events, (2, 4), 1.0, 2.0)  # (1.0, 2.0]: the events at t = 1.5 and 2.0
+    expected = np.zeros((2, 4), bool)
+    expected[0, 1] = expected[1, 2] = True
+    np.testing.assert_array_equal(mask, expected)
+
+
+def test_flow_warp_loss_is_one_at_zero_flow_and_above_one_at_the_true_flow():
+    dt, tau, t0 = 0.005, 0.05, 0.1
+    shape = (32, 32)
+    events = checkerboard_events(shape, np.array([2.0, -1.0]) / dt, t0 - tau - dt, t0 + dt, square=8)
+    window = (t0 - tau, t0 + dt)
+    assert flow_warp_loss(events, shape, t0, dt, np.zeros(2), *window) == pytest.approx(1.0)
+    assert flow_warp_loss(events, shape, t0, dt, np.array([2.0, -1.0]), *window) > 2.0
+    assert flow_warp_loss(events, shape, t0, dt, np.broadcast_to([2.0, -1.0], shape + (2,)), *window) > 2.0
+
+
+def test_flow_warp_loss_of_an_empty_window_is_one():
+    empty = EventArrays(np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int8))
+    assert flow_warp_loss(empty, (8, 8), 0.1, 0.005, np.array([1.0, 0.0]), 0.05, 0.105) == 1.0
+
+
+# --------------------------------------------------------------------------- units
+
+
+@given(arrays(np.float64, (3, 2), elements=_component), st.floats(1e-4, 1.0))
+def test_velocity_conversion_round_trips(flow, dt):
+    np.testing.assert_allclose(from_velocity(to_velocity(flow, dt), dt), flow, rtol=1e-12, atol=1e-12)
+
+
+@given(arrays(np.float64, (3, 2), elements=_component), st.floats(1e-4, 1.0), st.floats(-1.0, 1.0))
+def test_displacement_is_velocity_times_interval(flow, dt, interval):
+    np.testing.assert_allclose(to_displacement(flow, dt, interval), to_velocity(flow, dt) * interval, rtol=1e-12,
+                               atol=1e-9)
+    np.testing.assert_allclose(to_displacement(flow, dt, dt), flow, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.005, np.nan, np.inf])
+def test_units_reject_bad_dt(dt):
+    with pytest.raises(ValueError, match="dt"):
+        to_velocity(np.zeros(2), dt)
+    with pytest.raises(ValueError, match="dt"):
+        to_displacement(np.zeros(2), dt, 0.01)
