@@ -105,8 +105,9 @@ def main() -> None:
     single = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, T0, tau, dt, params), args.repeats)
     numba.set_num_threads(threads)
     print(f"dense surface matching (1 thread):  {single}")
-    verdict = "meets" if surface.fastest <= TARGET_MS else "MISSES"
-    print(f"  fastest {surface.fastest:.1f} ms {verdict} the {TARGET_MS:.0f} ms target")
+    for label, timing in ((f"{threads} threads", surface), ("1 thread", single)):
+        verdict = "meets" if timing.fastest <= TARGET_MS else "MISSES"
+        print(f"  {label}: fastest {timing.fastest:.1f} ms {verdict} the {TARGET_MS:.0f} ms target")
 
     from skimage.registration import optical_flow_tvl1
 
@@ -117,8 +118,9 @@ def main() -> None:
     inside = frame0 > 0
     print(f"skimage optical_flow_tvl1 (two frames): {tvl1}; AEE {_aee(skimage_flow, inside):.4f} px "
           f"inside the rectangle")
-    print(f"ratio dense surface matching / skimage TV-L1: median {surface.median / tvl1.median:.3f}, "
-          f"fastest {surface.fastest / tvl1.fastest:.3f}")
+    for label, timing in ((f"{threads} threads", surface), ("1 thread", single)):
+        print(f"ratio dense surface matching ({label}) / skimage TV-L1: median {timing.median / tvl1.median:.3f}, "
+              f"fastest {timing.fastest / tvl1.fastest:.3f}")
 
     variance = _Timing(lambda: dense_variance_flow(events, SHAPE, T0, tau, dt), max(1, args.repeats // 3))
     vres = variance.result

@@ -102,15 +102,38 @@ def ground_truth_displacement(gt, t0: float, dt: float) -> tuple[np.ndarray, np.
     )
 
 
-def evaluate_flow_file(flow: FlowFile, events_path: str | Path):
-    """Metrics of ``flow`` against the ground truth stored with the events."""
-    from estimator.metrics import evaluate_flow, event_mask
-    from tsmsim.io import read_events, read_ground_truth
+def flow_truth(events_path: str | Path, t0: float, tau: float, dt: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """The true flow over ``(t0, t0 + dt)`` in px for the events of ``events_path``.
 
+    With the scene stored in the file: :func:`tsmsim.groundtruth.event_flow_truth`
+    (the motion of what fired each pixel's events in the window). Without it:
+    the stored displacement map or velocity (see :func:`ground_truth_displacement`).
+    """
+    from tsmsim.cli import _scene_of_file
+    from tsmsim.groundtruth import event_flow_truth
+    from tsmsim.io import read_ground_truth
+    from tsmsim.render.planar import PlanarRenderer
+
+    scene = _scene_of_file(Path(events_path))
+    if scene is not None:
+        truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt)
+        return truth.astype(np.float64), valid, "motion of the layers that fired the events (from the stored scene)"
     gt = read_ground_truth(events_path)
     if gt is None:
-        raise ValueError(f"{events_path}: holds no ground truth")
-    truth, valid, source = ground_truth_displacement(gt, flow.t0, flow.dt)
+        raise ValueError(f"{events_path}: holds neither a scene nor ground truth")
+    return ground_truth_displacement(gt, t0, dt)
+
+
+def evaluate_flow_file(flow: FlowFile, events_path: str | Path):
+    """Metrics of ``flow`` against the ground truth of the events in ``events_path``.
+
+    The mask is the default of the issue: pixels with at least one event in
+    the window ``(t0 - tau, t0 + dt]`` and valid ground truth.
+    """
+    from estimator.metrics import evaluate_flow, event_mask
+    from tsmsim.io import read_events
+
+    truth, valid, source = flow_truth(events_path, flow.t0, flow.tau, flow.dt)
     events = read_events(events_path)
     mask = valid & event_mask(events, events.shape, flow.t0 - flow.tau, flow.t0 + flow.dt)
     return evaluate_flow(flow.flow, truth, mask), source
@@ -144,8 +167,8 @@ def _cmd_estimate(args) -> int:
 def _cmd_evaluate(args) -> int:
     flow = read_flow(args.flow)
     metrics, source = evaluate_flow_file(flow, args.ground_truth)
-    print(f"ground truth: {source} over ({flow.t0:g}, {flow.t0 + flow.dt:g}) s; "
-          f"mask: pixels with events in the window and valid ground truth")
+    print(f"ground truth over ({flow.t0:g}, {flow.t0 + flow.dt:g}) s: {source}")
+    print("mask: pixels with events in (t0 - tau, t0 + dt] and valid ground truth")
     print(METRICS_HEADER)
     print(_metrics_row(flow.method, metrics))
     return 0

@@ -24,6 +24,7 @@ __all__ = [
     "GroundTruth",
     "compute_ground_truth",
     "displacement_between",
+    "event_flow_truth",
     "layer_displacement",
     "max_speed",
     "velocity_at",
@@ -173,6 +174,54 @@ def displacement_between(renderer: "PlanarRenderer", t0: float, t1: float) -> tu
         tx = np.clip(np.rint(np.where(ok, target[:, 0], 0)), 0, w - 1).astype(np.int64)
         ty = np.clip(np.rint(np.where(ok, target[:, 1], 0)), 0, h - 1).astype(np.int64)
         ok &= (layer1[ty, tx] == k) & clear1[ty, tx]
+        disp[sel] = np.where(ok[:, None], d, 0.0)
+        mask[sel] = ok
+    return disp.astype(np.float32), mask
+
+
+EDGE_SAMPLE_PERIOD = 0.001
+"""Seconds between the visibility samples of :func:`event_flow_truth`."""
+
+
+def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement over ``(t0, t0 + dt)`` of what fired the events of the window.
+
+    Time-surface methods see the events of ``(t0 - tau, t0 + dt]``. Where an
+    occluding edge swept across a pixel in that window, the pixel's events
+    were fired by that edge, which moves with the layer it belongs to (the
+    upper one): for the paper's rectangle over a uniform background, the
+    pixels its trailing edge uncovered carry the rectangle's motion, not the
+    background's zero. So each pixel takes the displacement of the topmost
+    layer that touched the pixel at any time of the window (sampled every
+    :data:`EDGE_SAMPLE_PERIOD` s), extended to the pixel by that layer's
+    motion model. Where that is the layer visible at ``t0`` the result is
+    :func:`displacement_between`'s, mask included.
+
+    A textured lower layer that keeps firing after it is uncovered breaks the
+    premise: its pixels' latest events follow it, not the edge. Such pixels
+    (in scenes like ``objects``) are counted against the occluder's motion.
+
+    Returns ``(displacement (H, W, 2) float32 px, mask (H, W) bool)``.
+    """
+    if not (tau > 0 and dt > 0):
+        raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
+    disp, mask = displacement_between(renderer, t0, t0 + dt)
+    layer0, clear0 = visible_layer(renderer, t0)
+    n = int(np.ceil((tau + dt) / EDGE_SAMPLE_PERIOD)) + 1
+    top = np.where(clear0, layer0, -1)
+    for t in np.linspace(t0 - tau, t0 + dt, n):
+        _, highest = renderer.coverage(float(t))
+        for k in range(highest.shape[0]):  # an edge that only grazed a pixel still fired it
+            top = np.where(highest[k] > _NONE, np.maximum(top, k), top)
+    swept = (top >= 0) & ~(clear0 & (top == layer0))
+    h, w = renderer.shape
+    pts = _pixel_grid((h, w))
+    disp = disp.astype(np.float64)
+    for k in np.unique(top[swept]):
+        sel = swept & (top == k)
+        d, front = layer_displacement(renderer.scene.layers[k].motion, t0, t0 + dt, pts[sel])
+        target = pts[sel][:, :2] + d
+        ok = front & (target[:, 0] > -0.5) & (target[:, 0] < w - 0.5) & (target[:, 1] > -0.5) & (target[:, 1] < h - 0.5)
         disp[sel] = np.where(ok[:, None], d, 0.0)
         mask[sel] = ok
     return disp.astype(np.float32), mask

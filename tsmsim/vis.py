@@ -58,8 +58,7 @@ def preview_image(events: Events, t_start: float, t_end: float, velocity: np.nda
 
     top = [event_frame(events, t_start, t_end)]
     if velocity is not None:
-        flow = np.where(velocity_mask[..., None], velocity, np.nan) if velocity_mask is not None else velocity
-        top.append(flow_to_color(flow))
+        top.append(flow_to_color(velocity, mask=velocity_mask))
     rows = [np.hstack(top)]
     if strip is not None:
         width = rows[0].shape[1]

@@ -536,9 +536,8 @@ def _step_kernel(
                     level = ref + step
                     while crossed and (level - l1_eff) * direction <= 0:
                         crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
-                        n_before = n
                         n, t_last = _emit(word, crossing_t, t_last, refractory, n, out_word, out_t)
-                        ref = level if n > n_before else ref
+                        ref = level
                         level = ref + step
                 else:
                     n, ref, t_last = _noisy_pixel_events(
@@ -595,7 +594,7 @@ def _sort_by_time(word, t, t_start, t_end):
             for b in range(n):
                 hi = ends[b]
                 if hi - lo > _INSERTION_SORT_MAX:
-                    order = np.argsort(sorted_t[lo:hi], kind="mergesort") + lo
+                    order = np.argsort(sorted_t[lo:hi], kind="quicksort") + lo
                     sorted_word[lo:hi] = sorted_word[order]
                     sorted_t[lo:hi] = sorted_t[order]
                 lo = hi

@@ -1,0 +1,13 @@
+"""Accuracy of surface matching and variance on the scene catalogue (figures for the notes).
+
+Run: ``.venv/bin/python benchmarks/bench_accuracy.py [scene ...]``. Prints AEE,
+outlier percentage and angular error of a global and a dense flow per scene
+and method, with the time each estimate took.
+"""
+
+import sys
+
+from tsmsim.experiments.accuracy import main
+
+if __name__ == "__main__":
+    main(sys.argv[1:] or None)
