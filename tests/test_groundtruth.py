@@ -165,3 +165,30 @@ def test_max_speed_bounds_the_velocity_field_of_affine_scenes(t):
     renderer = PlanarRenderer(scene)
     vel, mask = velocity_at(renderer, t)
     assert np.hypot(vel[..., 0], vel[..., 1])[mask].max() <= max_speed(renderer, t) * (1 + 1e-6)
+
+
+def test_event_flow_truth_gives_swept_pixels_the_occluders_motion():
+    from tsmsim.groundtruth import event_flow_truth
+
+    renderer = PlanarRenderer(load_scene("rectangle"))
+    truth, mask = event_flow_truth(renderer, 0.05, 0.05, 0.005)
+    plain, plain_mask = displacement_between(renderer, 0.05, 0.055)
+    # At t0 the rectangle spans x 150..229, y 110..159; 50 ms earlier it was at x 130..
+    trailing = (slice(120, 150), slice(135, 148))  # uncovered background, static itself
+    assert np.all(plain[trailing] == 0)
+    np.testing.assert_allclose(truth[trailing], np.broadcast_to([2.0, -1.0], truth[trailing].shape), atol=1e-9)
+    assert mask[trailing].all()
+    untouched = (slice(0, 50), slice(0, 50))
+    assert np.all(truth[untouched] == 0) and mask[untouched].all()
+    leading = (slice(120, 150), slice(230, 232))  # covered by the rectangle during (t0, t0 + dt]
+    assert not plain_mask[leading].any() and mask[leading].all()
+
+
+def test_event_flow_truth_equals_displacement_without_occlusions():
+    from tsmsim.groundtruth import event_flow_truth
+
+    renderer = PlanarRenderer(load_scene("rotation"))
+    truth, mask = event_flow_truth(renderer, 0.05, 0.05, 0.005)
+    plain, plain_mask = displacement_between(renderer, 0.05, 0.055)
+    np.testing.assert_array_equal(mask, plain_mask)
+    np.testing.assert_array_equal(truth, plain)

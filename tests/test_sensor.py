@@ -154,6 +154,51 @@ def test_threshold_mismatch_never_loses_events_on_slow_ramps(seed, contrast, mis
     assert np.all(events.p == sign)
 
 
+def plain_python_pixel(times, logs, c_pos, c_neg, refractory, leak_rate):
+    """The model's specification for one pixel, written as directly as possible."""
+    ref, t_last, events = logs[0], -np.inf, []
+    for t0, t1, l0, l1 in zip(times, times[1:], logs, logs[1:]):
+        drift = c_pos * leak_rate * (t1 - t0)  # the reference drifts down by this over the interval
+        l1_eff = l1 + drift
+        step, polarity = (c_pos, 1) if l1_eff > l0 else (-c_neg, -1)
+        level = ref + step
+        while l1_eff != l0 and (level - l1_eff) * polarity <= 0:
+            t_event = t0 + (level - l0) * ((t1 - t0) / (l1_eff - l0))
+            t_event = min(max(t_event, np.nextafter(t0, np.inf)), t1)
+            if t_event - t_last >= refractory:
+                events.append((t_event, polarity))
+                t_last = t_event
+            ref = level
+            level = ref + step
+        ref -= drift
+    return events
+
+
+@given(
+    seed=st.integers(0, 2**31),
+    n_steps=st.integers(1, 12),
+    refractory=st.sampled_from([0.0, 1e-3, 4e-3]),
+    leak_rate=st.sampled_from([0.0, 3.0, 50.0]),
+    speed=st.floats(0.01, 1.5),
+)
+def test_matches_a_plain_python_model(seed, n_steps, refractory, leak_rate, speed):
+    rng = np.random.default_rng(seed)
+    times = np.concatenate([[0.0], np.cumsum(rng.uniform(1e-4, 3e-3, n_steps))])
+    logs = np.cumsum(rng.normal(0.0, speed, size=(n_steps + 1, 3, 4)), axis=0)
+    config = SensorConfig(threshold_mismatch=0.05, refractory_period=refractory, leak_rate=leak_rate)
+    model = PixelModel(3, 4, config, seed=seed)
+    events = run_log_samples(model, times, list(logs))
+    for y in range(3):
+        for x in range(4):
+            expected = plain_python_pixel(
+                list(times), list(logs[:, y, x]), model.threshold_pos[y, x], model.threshold_neg[y, x],
+                refractory, leak_rate,
+            )
+            t, p = pixel_events(events, x, y)
+            assert p.tolist() == [e[1] for e in expected]
+            np.testing.assert_allclose(t, [e[0] for e in expected], rtol=0, atol=1e-12)
+
+
 def test_refractory_period_separates_events_of_a_pixel():
     period = 2e-3
     rng = np.random.default_rng(5)

@@ -100,6 +100,6 @@ def test_cli_simulation_writes_a_self_describing_file(tmp_path):
     assert len(events) > 1000 and events.t.max() <= 0.02
     gt = read_ground_truth(out)
     assert gt.times.tolist() == pytest.approx([0.0, 0.01, 0.02])
-    assert gt.intervals.tolist() == pytest.approx([[0.0, 0.005], [0.01, 0.015]])
+    np.testing.assert_allclose(gt.intervals, [[0.0, 0.005], [0.01, 0.015]], atol=1e-12)
     np.testing.assert_allclose(gt.displacement[0][140, 150], [2.0, -1.0], atol=1e-6)
     assert 'name = "rectangle"' in read_scene_toml(out)

@@ -64,7 +64,12 @@ from estimator.losses.registry import make_loss
 from estimator.losses.variance import DEFAULT_VARIANCE_SIGMA, MIN_EVENTS
 from estimator.representation import select_window
 from estimator.solvers.dense_surface_matching import DenseResult, check_window
-from estimator.solvers.patch import estimate_patch_flow
+from estimator.solvers.patch import (
+    DEFAULT_COARSE_STEP,
+    DEFAULT_GRID_STEP,
+    DEFAULT_SEARCH_RADIUS,
+    estimate_patch_flow,
+)
 from estimator.solvers.tv import pyramid_shapes, tv_denoise, tv_norm
 
 __all__ = ["DEFAULT_VARIANCE_LAMBDA_TV", "DenseVarianceParams", "dense_variance_flow"]
@@ -84,11 +89,14 @@ DEFAULT_N_STEPS = 15
 DEFAULT_N_TV_ITERATIONS = 10
 """Primal-dual iterations of each TV proximal map (warm-started, so a few suffice)."""
 
-DEFAULT_GLOBAL_SEARCH_RADIUS = 8.0
-"""Half width of the square of single flows searched for the start, px per dt (full resolution)."""
+DEFAULT_GLOBAL_SEARCH_RADIUS = DEFAULT_SEARCH_RADIUS
+"""Half width of the square of single flows searched for the start, px per dt: the patch
+solver's, so that the global start searches what a patch estimate searches. (A box of 8 px
+per dt scanned at 2 px per dt aliased on the 32 px period of the catalogue's checkerboard and
+started the dense steps 5.5 px off.)"""
 
-DEFAULT_GLOBAL_GRID_STEP = 0.5
-"""Spacing of the fine grid of that search, px per dt (full resolution)."""
+DEFAULT_GLOBAL_GRID_STEP = DEFAULT_GRID_STEP
+"""Spacing of the fine grid of that search, px per dt (the patch solver's)."""
 
 FIRST_STEP_MOVE = 0.5
 """The first trial step moves no pixel's flow by more than this, level px per dt."""
@@ -100,8 +108,6 @@ MIN_TRIAL_MOVE = 1e-3
 """A level has converged when no trial step that moves some pixel's flow by at least this much
 (level px per dt) lowers the objective; backtracking halves the step until then."""
 
-GLOBAL_COARSE_STEPS = 4
-"""The start's search first scans the whole box at this many fine grid steps, then refines around the best."""
 
 INITIAL_FLOWS = ("global", "zero")
 """Accepted values of :attr:`DenseVarianceParams.initial`."""
@@ -287,7 +293,7 @@ def dense_variance_flow(
     if params.initial == "global":
         start_flow = estimate_patch_flow(
             loss, search_radius=params.global_search_radius, grid_step=params.global_grid_step,
-            coarse_step=GLOBAL_COARSE_STEPS * params.global_grid_step,
+            coarse_step=max(DEFAULT_COARSE_STEP, params.global_grid_step),
         ).flow
         info["global_flow"] = [float(c) for c in start_flow]
     coarsest = len(shapes) - 1

@@ -68,7 +68,7 @@ MINIMUM_THRESHOLD = 0.01
 least this, and thresholds drawn with mismatch are clipped at it."""
 
 _MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
-_INSERTION_SORT_MAX = 32  # buckets up to this size are insertion-sorted, larger ones merge-sorted
+_INSERTION_SORT_MAX = 32  # time buckets larger than this are merge-sorted before the insertion pass
 
 
 @dataclass(frozen=True)
@@ -594,7 +594,7 @@ def _sort_by_time(word, t, t_start, t_end):
             for b in range(n):
                 hi = ends[b]
                 if hi - lo > _INSERTION_SORT_MAX:
-                    order = np.argsort(sorted_t[lo:hi], kind="quicksort") + lo
+                    order = np.argsort(sorted_t[lo:hi], kind="mergesort") + lo
                     sorted_word[lo:hi] = sorted_word[order]
                     sorted_t[lo:hi] = sorted_t[order]
                 lo = hi
@@ -610,9 +610,9 @@ def _sort_by_time(word, t, t_start, t_end):
                 k -= 1
             sorted_t[k + 1] = ti
             sorted_word[k + 1] = wi
-    x = np.empty(n, np.uint16)
-    y = np.empty(n, np.uint16)
-    p = np.empty(n, np.int8)
+    x = np.empty(n, COORD_DTYPE)
+    y = np.empty(n, COORD_DTYPE)
+    p = np.empty(n, POLARITY_DTYPE)
     for i in range(n):
         w = sorted_word[i]
         y[i] = w >> _Y_SHIFT
