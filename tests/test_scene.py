@@ -133,3 +133,23 @@ def test_loading_a_missing_or_invalid_file_names_it(tmp_path):
 def test_photo_texture_rejects_unknown_names_listing_the_known_ones():
     with pytest.raises(ValueError, match="brick"):
         tx.photo("bricks")
+
+
+def test_constant_twist_pose_is_the_matrix_exponential():
+    from hypothesis import given
+    from hypothesis import strategies as st
+    from scipy.linalg import expm
+
+    @given(st.lists(st.floats(-2, 2), min_size=6, max_size=6), st.floats(0.0, 1.0),
+           st.sampled_from([1.0, 1e-5, 0.0]))
+    def check(xi, t, scale):
+        v, w = np.array(xi[:3]), np.array(xi[3:]) * scale
+        twist = np.zeros((4, 4))
+        twist[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+        twist[:3, 3] = v
+        rot, pos = mo.ConstantTwist(linear=tuple(v), angular=tuple(w)).pose(t)
+        expected = expm(t * twist)
+        np.testing.assert_allclose(rot, expected[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(pos, expected[:3, 3], atol=1e-12)
+
+    check()

@@ -35,7 +35,7 @@ def _fold(i, n, border):
     return k if k < n else period - 1 - k
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sample(tex, alpha, has_alpha, u, v, border):
     """Bilinear (intensity * alpha, alpha) at texture point (u, v)."""
     h, w = tex.shape
@@ -72,29 +72,76 @@ def _sample(tex, alpha, has_alpha, u, v, border):
     return col, cov
 
 
+@numba.njit(cache=True)
+def _interior(hinv, x, y, tw, th):
+    """True if image point (x, y) maps in front of the camera and inside the texture's interior."""
+    z = hinv[2, 0] * x + hinv[2, 1] * y + hinv[2, 2]
+    if z <= 0.0:
+        return False
+    u = (hinv[0, 0] * x + hinv[0, 1] * y + hinv[0, 2]) / z
+    v = (hinv[1, 0] * x + hinv[1, 1] * y + hinv[1, 2]) / z
+    return 0.0 <= u < tw - 1 and 0.0 <= v < th - 1
+
+
+@numba.njit(cache=True)
+def _row_interior(out, j, tex, hinv, y, step, off):
+    """Row ``j`` lying wholly inside an opaque texture: plain bilinear lerps."""
+    bx = hinv[0, 1] * y + hinv[0, 2]
+    by = hinv[1, 1] * y + hinv[1, 2]
+    bz = hinv[2, 1] * y + hinv[2, 2]
+    for i in range(out.shape[1]):
+        x = i * step + off
+        z = hinv[2, 0] * x + bz
+        u = (hinv[0, 0] * x + bx) / z
+        v = (hinv[1, 0] * x + by) / z
+        # Always true here (the row is interior), but it tells LLVM the indices are
+        # non-negative, which removes numba's negative-index wraparound.
+        if u >= 0.0 and v >= 0.0:
+            iu, iv = int(u), int(v)
+            au, av = u - iu, v - iv
+            top = tex[iv, iu] + au * (tex[iv, iu + 1] - tex[iv, iu])
+            bottom = tex[iv + 1, iu] + au * (tex[iv + 1, iu + 1] - tex[iv + 1, iu])
+            out[j, i] = top + av * (bottom - top)
+
+
+@numba.njit(cache=True)
+def _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off):
+    """Row ``j`` with borders, alpha or points behind the camera: composite over it."""
+    bx = hinv[0, 1] * y + hinv[0, 2]
+    by = hinv[1, 1] * y + hinv[1, 2]
+    bz = hinv[2, 1] * y + hinv[2, 2]
+    for i in range(out.shape[1]):
+        x = i * step + off
+        z = hinv[2, 0] * x + bz
+        if z <= 0.0:  # the plane is behind the camera here
+            continue
+        u = (hinv[0, 0] * x + bx) / z
+        v = (hinv[1, 0] * x + by) / z
+        col, cov = _sample(tex, alpha, has_alpha, u, v, border)
+        if cov >= 1.0:
+            out[j, i] = col
+        elif cov > 0.0:
+            out[j, i] = col + (1.0 - cov) * out[j, i]
+
+
 @numba.njit(cache=True, parallel=True)
 def _composite(out, tex, alpha, has_alpha, hinv, border, ss):
     """Composite one layer over ``out`` (H*ss, W*ss), each output sample independent."""
     hh, ww = out.shape
+    th, tw = tex.shape
     step = 1.0 / ss
     off = 0.5 * step - 0.5
+    x_last = (ww - 1) * step + off
     for j in numba.prange(hh):
         y = j * step + off
-        bx = hinv[0, 1] * y + hinv[0, 2]
-        by = hinv[1, 1] * y + hinv[1, 2]
-        bz = hinv[2, 1] * y + hinv[2, 2]
-        for i in range(ww):
-            x = i * step + off
-            z = hinv[2, 0] * x + bz
-            if z <= 0.0:  # the plane is behind the camera here
-                continue
-            u = (hinv[0, 0] * x + bx) / z
-            v = (hinv[1, 0] * x + by) / z
-            col, cov = _sample(tex, alpha, has_alpha, u, v, border)
-            if cov >= 1.0:
-                out[j, i] = col
-            elif cov > 0.0:
-                out[j, i] = col + (1.0 - cov) * out[j, i]
+        # A homography maps the row (z > 0 along it) to a segment of texture space: if
+        # both ends are inside the texture's interior, all of it is, and the row is
+        # plain bilinear lerps with no border, alpha or depth cases. (Rows are passed
+        # as (out, j), not as views out[j]: a view per row costs more than the row.)
+        if not has_alpha and _interior(hinv, off, y, tw, th) and _interior(hinv, x_last, y, tw, th):
+            _row_interior(out, j, tex, hinv, y, step, off)
+        else:
+            _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -161,7 +208,7 @@ class PlanarRenderer:
             self._layers.append((layer, tex.intensity, alpha, tex.alpha is not None, cover))
         ss = self.supersampling
         h, w = scene.shape
-        self._buffer = np.zeros((h * ss, w * ss), np.float32)
+        self._buffer_shape = (h * ss, w * ss)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -169,13 +216,12 @@ class PlanarRenderer:
 
     def render(self, t: float) -> np.ndarray:
         """Linear intensity image ``(H, W)`` float32 at time ``t`` (s)."""
-        buf = self._buffer
-        buf.fill(0.0)
+        buf = np.zeros(self._buffer_shape, np.float32)
         for layer, intensity, alpha, has_alpha, _ in self._layers:
             hinv = np.linalg.inv(layer.motion.homography(float(t)))
             _composite(buf, intensity, alpha, has_alpha, hinv, _BORDER_CODES[layer.border], self.supersampling)
         if self.supersampling == 1:
-            return buf.copy()
+            return buf
         out = np.empty(self.shape, np.float32)
         _box_mean(buf, self.supersampling, out)
         return out

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.linalg import expm
 from scipy.spatial.transform import Rotation, RotationSpline
 
 __all__ = [
@@ -184,6 +183,27 @@ def _hat(w: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
+def _se3_exp(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``expm([[w^, v], [0, 0]])`` in closed form (Rodrigues), 4x4.
+
+    Closed form rather than :func:`scipy.linalg.expm`, which is 100x slower
+    per call and, through BLAS threads, slows the renderer's own threads.
+    """
+    theta = float(np.linalg.norm(w))
+    k = _hat(w)
+    k2 = k @ k
+    if theta < 1e-4:  # Taylor series, error below theta**4
+        a, b, c = 1.0 - theta**2 / 6, 0.5 - theta**2 / 24, 1.0 / 6 - theta**2 / 120
+    else:
+        a = np.sin(theta) / theta
+        b = (1.0 - np.cos(theta)) / theta**2
+        c = (theta - np.sin(theta)) / theta**3
+    out = np.eye(4)
+    out[:3, :3] = np.eye(3) + a * k + b * k2
+    out[:3, 3] = (np.eye(3) + b * k + c * k2) @ v
+    return out
+
+
 class CameraTrajectory:
     """Camera-to-world pose ``(R, c)`` over time and its derivative.
 
@@ -222,7 +242,7 @@ class ConstantTwist(CameraTrajectory):
         t0 = np.eye(4)
         t0[:3, :3] = Rotation.from_rotvec(self.rotation).as_matrix()
         t0[:3, 3] = self.position
-        return t0 @ expm(t * self._twist_matrix())
+        return t0 @ _se3_exp(t * np.asarray(self.linear, float), t * np.asarray(self.angular, float))
 
     def pose(self, t):
         m = self._pose4(t)
