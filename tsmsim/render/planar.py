@@ -107,6 +107,7 @@ def _row_interior(out, j, tex, hinv, y, step, off):
 @numba.njit(cache=True)
 def _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off):
     """Row ``j`` with borders, alpha or points behind the camera: composite over it."""
+    th, tw = tex.shape
     bx = hinv[0, 1] * y + hinv[0, 2]
     by = hinv[1, 1] * y + hinv[1, 2]
     bz = hinv[2, 1] * y + hinv[2, 2]
@@ -117,6 +118,8 @@ def _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off):
             continue
         u = (hinv[0, 0] * x + bx) / z
         v = (hinv[1, 0] * x + by) / z
+        if border == _TRANSPARENT and (u <= -1.0 or v <= -1.0 or u >= tw or v >= th):
+            continue  # no texel of a sprite within reach: nothing to composite
         col, cov = _sample(tex, alpha, has_alpha, u, v, border)
         if cov >= 1.0:
             out[j, i] = col
