@@ -153,3 +153,26 @@ def test_constant_twist_pose_is_the_matrix_exponential():
         np.testing.assert_allclose(pos, expected[:3, 3], atol=1e-12)
 
     check()
+
+
+def test_image_file_texture_with_alpha_loads_relative_to_the_scene(tmp_path):
+    import cv2
+
+    rgba = np.zeros((10, 12, 4), np.uint8)
+    rgba[..., :3] = 200
+    rgba[2:8, 3:9, 3] = 255  # opaque square inside a transparent frame
+    cv2.imwrite(str(tmp_path / "sprite.png"), rgba)
+    (tmp_path / "s.toml").write_text(
+        'duration = 0.1\n[camera]\nwidth = 20\nheight = 16\n'
+        '[background]\ntexture = { kind = "uniform", width = 30, height = 30, value = 0.2 }\n'
+        '[[foreground]]\norigin = [0.0, 0.0]\ntexture = { kind = "file", path = "sprite.png", low = 0.0, high = 1.0 }\n')
+    scene = load_scene(tmp_path / "s.toml")
+    assert scene.foreground[0].texture.alpha is not None
+    image = render(scene, 0.0)
+    np.testing.assert_allclose(image[3:7, 4:8], 200 / 255, rtol=1e-6)  # the opaque square
+    np.testing.assert_allclose(image[12:, 14:], 0.2, rtol=1e-6)  # outside the sprite
+    np.testing.assert_allclose(image[0, 0], 0.2, rtol=1e-6)  # transparent part of the sprite
+    missing = tmp_path / "m.toml"
+    missing.write_text((tmp_path / "s.toml").read_text().replace("sprite.png", "nope.png"))
+    with pytest.raises(SceneError, match=r"m.toml: foreground\[0\].texture.path: cannot read"):
+        load_scene(missing)
