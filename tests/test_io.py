@@ -389,3 +389,20 @@ def test_metadata_that_json_would_change_is_refused(tmp_path):
         write_events(tmp_path / "m.h5", Events.empty(2, 2), metadata={"shape": (2, 3)})
     with pytest.raises(ValueError, match="JSON-serialisable"):
         write_events(tmp_path / "m.h5", Events.empty(2, 2), metadata={"noise": float("nan")})
+
+
+def _concatenated(parts: list[GroundTruth]) -> GroundTruth:
+    fields = ("times", "velocity", "velocity_mask", "intervals", "displacement", "displacement_mask")
+    return GroundTruth(*(np.concatenate([getattr(g, f) for g in parts]) for f in fields))
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".npz"])
+@given(data=st.data())
+def test_ground_truth_written_in_batches_reads_back_as_one(tmp_path_factory, suffix, data):
+    height, width = data.draw(st.integers(1, 6)), data.draw(st.integers(1, 6))
+    parts = data.draw(st.lists(ground_truths(height, width), min_size=1, max_size=3))
+    path = tmp_path_factory.mktemp("gt") / f"batches{suffix}"
+    with EventFileWriter(path, width, height) as writer:
+        for part in parts:
+            writer.write_ground_truth(part)
+    assert_ground_truth_identical(read_ground_truth(path), _concatenated(parts))

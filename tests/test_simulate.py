@@ -91,9 +91,11 @@ def test_streamed_chunks_equal_the_in_memory_run(monkeypatch):
     assert Events.concatenate(chunks, scene.camera.width, scene.camera.height) == whole
 
 
-def test_cli_simulation_writes_a_self_describing_file(tmp_path):
+def test_cli_simulation_writes_a_self_describing_file(tmp_path, monkeypatch):
+    import tsmsim.cli
     from tsmsim.cli import main
 
+    monkeypatch.setattr(tsmsim.cli, "GT_BATCH", 1)  # ground truth written one sample at a time
     out = tmp_path / "rect.h5"
     assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.02"]) == 0
     events = read_events(out)

@@ -16,6 +16,9 @@ import numpy as np
 
 __all__ = ["main"]
 
+GT_BATCH = 16
+"""Ground-truth samples computed and written at a time by ``simulate`` (bounds memory)."""
+
 
 class _Progress:
     """A one-line progress bar on stderr (only redrawn on a terminal)."""
@@ -144,8 +147,10 @@ def run_simulation(scene_name: str, output: Path, args, quiet: bool = False) -> 
             progress.close()
         elapsed = time.perf_counter() - started
         times, intervals = default_ground_truth_times(t0, t1, args.gt_period, args.gt_dt)
-        gt = compute_ground_truth(PlanarRenderer(scene, args.supersampling), times, intervals)
-        writer.write_ground_truth(gt)
+        renderer = PlanarRenderer(scene, args.supersampling)
+        for start in range(0, max(len(times), len(intervals)), GT_BATCH):  # bounded memory
+            batch = slice(start, start + GT_BATCH)
+            writer.write_ground_truth(compute_ground_truth(renderer, times[batch], intervals[batch]))
         n_events = writer.n_events
     return {"scene": scene.name, "output": str(output), "events": n_events, "frames": len(render_times),
             "seconds": elapsed, "t_start": t0, "t_end": t1, "gt_times": len(times), "gt_intervals": len(intervals)}

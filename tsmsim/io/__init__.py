@@ -151,7 +151,6 @@ class EventFileWriter:
             raise
         self._last_t = -math.inf
         self._n_events = 0
-        self._has_ground_truth = False
         self._open = True
 
     @property
@@ -208,21 +207,23 @@ class EventFileWriter:
         self._n_events += len(events)
 
     def write_ground_truth(self, ground_truth: GroundTruth) -> None:
-        """Store the ground truth of the sequence (once; any time before :meth:`close`).
+        """Append ground-truth samples (any number of calls, any time before :meth:`close`).
+
+        Each call adds its velocity samples after those already written and
+        its displacement intervals after theirs, so a long sequence's ground
+        truth can be written in batches with bounded memory.
 
         Raises
         ------
         ValueError
-            A ``.txt`` file, a second call, or a ground truth whose images are
-            not ``height`` x ``width``.
+            A ``.txt`` file, or a ground truth whose images are not
+            ``height`` x ``width``.
         """
         self._require_open()
         if not isinstance(ground_truth, GroundTruth):
             raise TypeError(f"write_ground_truth takes a GroundTruth, got {type(ground_truth).__name__}")
         if self._format.EVENTS_ONLY:
             raise _events_only_error(self.path, "ground truth")
-        if self._has_ground_truth:
-            raise ValueError(f"ground truth was already written to {self.path}")
         for name in ("velocity", "displacement"):
             image_shape = getattr(ground_truth, name).shape[1:3]
             if image_shape != (self.height, self.width):
@@ -231,7 +232,6 @@ class EventFileWriter:
                     f"is {(self.height, self.width)}"
                 )
         self._sink.write_ground_truth(ground_truth)
-        self._has_ground_truth = True
 
     def close(self) -> Path:
         """Complete the file and rename it to :attr:`path`; return that path.

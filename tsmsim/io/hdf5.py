@@ -208,18 +208,20 @@ class Sink:
         self._next_ms = last_ms + 1
 
     def write_ground_truth(self, ground_truth: GroundTruth) -> None:
-        """Store the ground truth in group ``flow/`` (image stacks chunked per frame, compressed)."""
-        group = self._file.create_group("flow")
+        """Append ground-truth samples to group ``flow/`` (image stacks chunked per frame, compressed)."""
+        group = self._file.require_group("flow")
         for name, attrs in _GT_ATTRS.items():
             values = getattr(ground_truth, name)
-            if name in _IMAGE_STACKS:
-                dataset = group.create_dataset(
-                    name, data=values, chunks=(1,) + values.shape[1:],
-                    maxshape=(None,) + values.shape[1:], **COMPRESSION,
-                )
-            else:
-                dataset = group.create_dataset(name, data=values)
-            dataset.attrs.update(attrs)
+            if name not in group:
+                options = dict(chunks=(1,) + values.shape[1:], **COMPRESSION) if name in _IMAGE_STACKS else {}
+                dataset = group.create_dataset(name, shape=(0,) + values.shape[1:], dtype=values.dtype,
+                                               maxshape=(None,) + values.shape[1:], **options)
+                dataset.attrs.update(attrs)
+            dataset = group[name]
+            start = dataset.shape[0]
+            dataset.resize((start + values.shape[0],) + values.shape[1:])
+            if values.shape[0]:
+                dataset[start:] = values
 
     def finish(self) -> None:
         """Write the buffered events and ``t_offset``, and close the file."""

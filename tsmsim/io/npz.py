@@ -13,9 +13,9 @@ Keys (each a ``.npy`` member of a deflate-compressed zip, as
     scene_toml      ()   str      the scene (optional)
     metadata_json   ()   str      JSON metadata (optional)
 
-The writer streams: appended events go to four anonymous temporary files
-beside the output (never into memory), and are copied into the zip in
-fixed-size blocks when the writer finishes.
+The writer streams: appended events and ground-truth samples go to
+anonymous temporary files beside the output (never into memory), and are
+copied into the zip in fixed-size blocks when the writer finishes.
 """
 
 from __future__ import annotations
@@ -51,6 +51,35 @@ _EVENT_DTYPES = {"x": np.dtype("<u2"), "y": np.dtype("<u2"), "t": np.dtype("<f8"
 _GT_FIELDS = tuple(field.name for field in dataclasses.fields(GroundTruth))
 
 
+class _Spool:
+    """An array grown along its first axis in an anonymous temporary file."""
+
+    def __init__(self, directory: Path, dtype: np.dtype) -> None:
+        self.dtype = np.dtype(dtype)
+        self.item_shape: tuple[int, ...] | None = None
+        self.rows = 0
+        self.file: BinaryIO = tempfile.TemporaryFile(dir=directory)
+
+    def write(self, array: np.ndarray) -> None:
+        array = np.ascontiguousarray(array, dtype=self.dtype)
+        if self.item_shape is None:
+            self.item_shape = array.shape[1:]
+        self.file.write(array.data)
+        self.rows += array.shape[0]
+
+    def copy_into(self, archive: zipfile.ZipFile, key: str, item_shape: tuple[int, ...] = ()) -> None:
+        """Write the spooled rows as member ``key.npy`` (``item_shape`` if nothing was written)."""
+        shape = (self.rows,) + (self.item_shape if self.item_shape is not None else item_shape)
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": shape}
+        self.file.seek(0)
+        with archive.open(f"{key}.npy", "w", force_zip64=True) as member:
+            np.lib.format.write_array_header_1_0(member, header)
+            shutil.copyfileobj(self.file, member, COPY_BLOCK_BYTES)
+
+    def close(self) -> None:
+        self.file.close()
+
+
 class Sink:
     """Streams events into a new ``.npz`` file; used by :class:`tsmsim.io.EventFileWriter`.
 
@@ -71,10 +100,12 @@ class Sink:
     def __init__(self, path: Path, width: int, height: int,
                  scene_toml: str | None, metadata_json: str | None) -> None:
         self._zip = zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
-        self._spools: dict[str, BinaryIO] = {}
-        self._count = 0
+        self._directory = path.parent
+        self._shape = (height, width)
+        self._spools: dict[str, _Spool] = {}
+        self._gt_spools: dict[str, _Spool] = {}
         try:
-            self._spools.update((name, tempfile.TemporaryFile(dir=path.parent)) for name in _EVENT_DTYPES)
+            self._spools.update((name, _Spool(path.parent, dtype)) for name, dtype in _EVENT_DTYPES.items())
             self._write_scalars(width, height, scene_toml, metadata_json)
         except BaseException:
             self.abort()
@@ -95,30 +126,29 @@ class Sink:
 
     def append(self, events: Events) -> None:
         """Add validated, time-ordered events after those already written."""
-        for name, dtype in _EVENT_DTYPES.items():
-            self._spools[name].write(getattr(events, name).astype(dtype, copy=False).data)
-        self._count += len(events)
+        for name, spool in self._spools.items():
+            spool.write(getattr(events, name))
 
     def write_ground_truth(self, ground_truth: GroundTruth) -> None:
-        """Store the ground truth under the ``gt_*`` keys."""
+        """Append ground-truth samples, stored under the ``gt_*`` keys."""
         for name in _GT_FIELDS:
-            self._write_member(GT_PREFIX + name, getattr(ground_truth, name))
+            values = getattr(ground_truth, name)
+            if name not in self._gt_spools:
+                self._gt_spools[name] = _Spool(self._directory, values.dtype)
+            self._gt_spools[name].write(values)
 
     def finish(self) -> None:
-        """Copy the spooled events into the zip as ``.npy`` members and close it."""
-        for name, dtype in _EVENT_DTYPES.items():
-            spool = self._spools[name]
-            spool.seek(0)
-            header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": (self._count,)}
-            with self._zip.open(f"{name}.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array_header_1_0(member, header)
-                shutil.copyfileobj(spool, member, COPY_BLOCK_BYTES)
+        """Copy the spooled events and ground truth into the zip as ``.npy`` members and close it."""
+        for name, spool in self._spools.items():
+            spool.copy_into(self._zip, name)
+        for name, spool in self._gt_spools.items():
+            spool.copy_into(self._zip, GT_PREFIX + name)
         self.abort()
 
     def abort(self) -> None:
-        """Close the zip and drop the spooled events (the caller deletes the file)."""
+        """Close the zip and drop the spools (the caller deletes the file)."""
         self._zip.close()
-        for spool in self._spools.values():
+        for spool in (*self._spools.values(), *self._gt_spools.values()):
             spool.close()
 
 
