@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -34,8 +35,14 @@ from tsmsim.scene.scene import BORDER_MODES, Camera, Layer, Scene
 
 __all__ = ["SCENES_DIR", "SceneError", "available_scenes", "load_scene", "scene_from_dict"]
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
-"""The bundled scene catalogue (``scenes/`` at the project root)."""
+def _scenes_dir() -> Path:
+    checkout = Path(__file__).resolve().parents[2] / "scenes"
+    return checkout if checkout.is_dir() else Path(sys.prefix) / "share" / "tsmsim" / "scenes"
+
+
+SCENES_DIR = _scenes_dir()
+"""The bundled scene catalogue: ``scenes/`` at the project root, or where a
+non-editable install puts it (``<prefix>/share/tsmsim/scenes``)."""
 
 DEFAULT_SCENE = "rectangle"
 """The scene the demo and the CLI use when none is named."""
