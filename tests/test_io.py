@@ -56,7 +56,7 @@ def ground_truths(draw, height, width):
     )
 
 
-scene_texts = st.text(alphabet=st.characters(exclude_characters="\x00"), max_size=200)
+scene_texts = st.text(alphabet=st.characters(exclude_characters="\x00", exclude_categories=["Cs"]), max_size=200)
 metadata_dicts = st.dictionaries(
     st.text(max_size=8),
     st.one_of(st.none(), st.booleans(), st.integers(-(2**60), 2**60), st.text(max_size=8),
@@ -406,3 +406,10 @@ def test_ground_truth_written_in_batches_reads_back_as_one(tmp_path_factory, suf
         for part in parts:
             writer.write_ground_truth(part)
     assert_ground_truth_identical(read_ground_truth(path), _concatenated(parts))
+
+
+def test_scene_text_that_is_not_utf8_is_refused_before_writing(tmp_path):
+    events = Events.empty(4, 3)
+    with pytest.raises(ValueError, match="valid UTF-8"):
+        write_events(tmp_path / "bad.h5", events, scene_toml="name = '\ud800'")
+    assert not list(tmp_path.iterdir())

@@ -74,6 +74,11 @@ def _checked_scene_toml(scene_toml: str | None) -> str | None:
         return None
     if not isinstance(scene_toml, str):
         raise TypeError(f"scene_toml must be a str (the TOML text), got {type(scene_toml).__name__}")
+    try:
+        scene_toml.encode("utf-8")
+    except UnicodeEncodeError as err:
+        raise ValueError(f"scene_toml must be valid UTF-8 text (TOML is), got {err.object[err.start]!r} "
+                         f"at {err.start}") from None
     if "\x00" in scene_toml:
         raise ValueError(f"scene_toml must not contain NUL characters (not valid TOML), found at {scene_toml.index(chr(0))}")
     return scene_toml
