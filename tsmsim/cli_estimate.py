@@ -148,10 +148,16 @@ METRICS_HEADER = f"{'method':18s} {'AEE [px]':>9s} {'outl. %':>9s} {'AE [deg]':>
 
 
 def _flow_png(path: Path, flow: np.ndarray) -> Path:
-    from estimator.vis import flow_to_color
+    """The flow's colours with the colour wheel beside them (its rim = the largest magnitude)."""
+    from estimator.vis import color_wheel_legend, flow_to_color
     from tsmsim.vis import save_png
 
-    return save_png(path, flow_to_color(flow))
+    colours = flow_to_color(flow)
+    h = colours.shape[0]
+    legend = np.full((h, h // 3, 3), 255, np.uint8)
+    wheel = color_wheel_legend(max(1, h // 3 - 8))
+    legend[4:4 + wheel.shape[0], 4:4 + wheel.shape[1]] = wheel
+    return save_png(path, np.hstack([colours, legend]))
 
 
 def _cmd_estimate(args) -> int:
