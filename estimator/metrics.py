@@ -195,8 +195,8 @@ def flow_warp_loss(
         Window, seconds.
     sigma : float
         Blur of the images of warped events, px (default
-        :data:`~estimator.losses.variance.DEFAULT_VARIANCE_SIGMA`: bilinear
-        votes alone favour flows that pile events onto pixel centres).
+        :data:`~estimator.losses.variance.DEFAULT_VARIANCE_SIGMA`, the
+        variance loss's own).
 
     Returns
     -------

@@ -268,24 +268,36 @@ def event_flows(flow: np.ndarray, ev: EventArrays) -> tuple[np.ndarray, np.ndarr
 
 
 @numba.njit(cache=True, nogil=True)
+def warped_cell(x, y, t, t_ref, dt, flow_x, flow_y, k, h, w):
+    """Where event ``k`` lands when warped to ``t_ref``: ``x' = x - (t - t_ref)/dt * u``.
+
+    Returns ``(inside, i0, j0, fx, fy, scale)``: the bilinear cell's top-left
+    pixel ``(i0, j0)``, the fractional offsets, ``scale = (t - t_ref)/dt`` (so
+    ``dx'/du = -scale``); ``inside`` is False when no vote lands in the image.
+    ``flow_x, flow_y`` have length 1 (one flow) or one entry per event.
+    """
+    e = k if flow_x.shape[0] > 1 else 0
+    scale = (t[k] - t_ref) / dt
+    xs = x[k] - scale * flow_x[e]
+    ys = y[k] - scale * flow_y[e]
+    if not (-1.0 < xs < w and -1.0 < ys < h):
+        return False, 0, 0, 0.0, 0.0, scale
+    i0 = int(np.floor(xs))
+    j0 = int(np.floor(ys))
+    return True, i0, j0, xs - i0, ys - j0, scale
+
+
+@numba.njit(cache=True, nogil=True)
 def vote_kernel(x, y, t, t_ref, dt, flow_x, flow_y, image):
     """Add the bilinear votes of events warped to ``t_ref`` to ``image`` (H, W).
 
     ``flow_x, flow_y`` have length 1 (one flow) or one entry per event.
     """
     h, w = image.shape
-    per_event = flow_x.shape[0] > 1
     for k in range(t.shape[0]):
-        j = k if per_event else 0
-        scale = (t[k] - t_ref) / dt
-        xs = x[k] - scale * flow_x[j]
-        ys = y[k] - scale * flow_y[j]
-        if not (-1.0 < xs < w and -1.0 < ys < h):
+        inside, i0, j0, fx, fy, _ = warped_cell(x, y, t, t_ref, dt, flow_x, flow_y, k, h, w)
+        if not inside:
             continue
-        i0 = int(np.floor(xs))
-        j0 = int(np.floor(ys))
-        fx = xs - i0
-        fy = ys - j0
         if j0 >= 0:
             if i0 >= 0:
                 image[j0, i0] += (1.0 - fx) * (1.0 - fy)

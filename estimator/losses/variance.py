@@ -32,6 +32,7 @@ import numpy as np
 
 from estimator.representation import (
     _check_shape, as_flow, blur_kernel, event_flows, gaussian_weights, select_window, vote_kernel,
+    warped_cell,
 )
 
 __all__ = ["DEFAULT_VARIANCE_SIGMA", "MIN_EVENTS", "VarianceLoss", "variance_loss"]
@@ -176,16 +177,10 @@ def _variance_kernel(x, y, t, t_ref, dt, flow_x, flow_y, taps, h, w, grad_x, gra
     _blurred(blurred, taps, scratch, image)
     per_event = flow_x.shape[0] > 1
     for k in range(t.shape[0]):
-        e = k if per_event else 0
-        scale = (t[k] - t_ref) / dt
-        xs = x[k] - scale * flow_x[e]
-        ys = y[k] - scale * flow_y[e]
-        if not (-1.0 < xs < w and -1.0 < ys < h):
+        inside, i0, j0, fx, fy, scale = warped_cell(x, y, t, t_ref, dt, flow_x, flow_y, k, h, w)
+        if not inside:
             continue
-        i0 = int(np.floor(xs))
-        j0 = int(np.floor(ys))
-        fx = xs - i0
-        fy = ys - j0
+        e = k if per_event else 0
         ga = image[j0, i0] if (j0 >= 0 and i0 >= 0) else 0.0
         gb = image[j0, i0 + 1] if (j0 >= 0 and i0 + 1 < w) else 0.0
         gc = image[j0 + 1, i0] if (j0 + 1 < h and i0 >= 0) else 0.0
