@@ -192,3 +192,29 @@ def test_event_flow_truth_equals_displacement_without_occlusions():
     plain, plain_mask = displacement_between(renderer, 0.05, 0.055)
     np.testing.assert_array_equal(mask, plain_mask)
     np.testing.assert_array_equal(truth, plain)
+
+
+def test_event_flow_truth_follows_what_was_there_at_each_pixels_latest_event():
+    from tsmsim.groundtruth import event_flow_truth
+
+    renderer = PlanarRenderer(load_scene("rectangle"))  # left edge at x = 130 + 400 t
+    rows, col = slice(120, 150), 140
+    latest = np.full(renderer.shape, np.nan)
+    latest[rows, col] = 0.025  # fired when the trailing edge crossed x = 140
+    truth, mask = event_flow_truth(renderer, 0.05, 0.05, 0.005, latest)
+    np.testing.assert_allclose(truth[rows, col], np.broadcast_to([2.0, -1.0], (30, 2)), atol=1e-9)
+    latest[rows, col] = 0.049  # fired long after the edge left: only the background was there
+    truth, mask = event_flow_truth(renderer, 0.05, 0.05, 0.005, latest)
+    assert np.all(truth[rows, col] == 0) and mask[rows, col].all()
+    with pytest.raises(ValueError, match="sensor shape"):
+        event_flow_truth(renderer, 0.05, 0.05, 0.005, latest[:10])
+
+
+def test_latest_times_are_each_pixels_last_event_in_the_window():
+    from tsmsim.events import Events
+
+    ev = Events(np.array([1, 1, 2, 1]), np.array([0, 0, 1, 0]), np.array([0.1, 0.2, 0.3, 0.4]),
+                np.array([1, -1, 1, 1]), 3, 2)
+    latest = ev.latest_times(0.1, 0.3)  # (0.1, 0.3]: the first event is outside
+    assert latest[0, 1] == 0.2 and latest[1, 2] == 0.3
+    assert np.isnan(latest[0, 0]) and np.isnan(latest).sum() == 4

@@ -112,12 +112,13 @@ def flow_truth(events_path: str | Path, t0: float, tau: float, dt: float) -> tup
     """
     from tsmsim.cli import _scene_of_file
     from tsmsim.groundtruth import event_flow_truth
-    from tsmsim.io import read_ground_truth
+    from tsmsim.io import read_events, read_ground_truth
     from tsmsim.render.planar import PlanarRenderer
 
     scene = _scene_of_file(Path(events_path))
     if scene is not None:
-        truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt)
+        latest = read_events(events_path).latest_times(t0 - tau, t0 + dt)
+        truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt, latest)
         return truth.astype(np.float64), valid, "motion of the layers that fired the events (from the stored scene)"
     gt = read_ground_truth(events_path)
     if gt is None:

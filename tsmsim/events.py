@@ -117,6 +117,15 @@ class Events:
         i0, i1 = np.searchsorted(self.t, [t_start, t_end], side="left")
         return self._take(slice(int(i0), int(i1)))
 
+    def latest_times(self, t_start: float, t_end: float) -> np.ndarray:
+        """(H, W) float64: each pixel's latest event time in ``(t_start, t_end]``, NaN if none."""
+        i0, i1 = np.searchsorted(self.t, [t_start, t_end], side="right")
+        latest = np.full(self.height * self.width, -np.inf)
+        flat = self.y[i0:i1].astype(np.int64) * self.width + self.x[i0:i1]
+        np.maximum.at(latest, flat, self.t[i0:i1])
+        latest[latest == -np.inf] = np.nan
+        return latest.reshape(self.shape)
+
     def with_polarity(self, polarity: int) -> "Events":
         """Events of one polarity, +1 or -1."""
         if polarity not in (1, -1):

@@ -183,7 +183,8 @@ EDGE_SAMPLE_PERIOD = 0.001
 """Seconds between the visibility samples of :func:`event_flow_truth`."""
 
 
-def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: float,
+                     latest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Displacement over ``(t0, t0 + dt)`` of what fired the events of the window.
 
     Time-surface methods see the events of ``(t0 - tau, t0 + dt]``. Where an
@@ -191,30 +192,43 @@ def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: floa
     were fired by that edge, which moves with the layer it belongs to (the
     upper one): for the paper's rectangle over a uniform background, the
     pixels its trailing edge uncovered carry the rectangle's motion, not the
-    background's zero. So each pixel takes the displacement of the topmost
-    layer that touched the pixel at any time of the window (sampled every
-    :data:`EDGE_SAMPLE_PERIOD` s), extended to the pixel by that layer's
-    motion model. Where that is the layer visible at ``t0`` the result is
-    :func:`displacement_between`'s, mask included.
+    background's zero. Each pixel takes the displacement of the topmost layer
+    that touched it, extended to the pixel by that layer's motion model;
+    touching is sampled every :data:`EDGE_SAMPLE_PERIOD` s:
 
-    A textured lower layer that keeps firing after it is uncovered breaks the
-    premise: its pixels' latest events follow it, not the edge. Such pixels
-    (in scenes like ``objects``) are counted against the occluder's motion.
+    - with ``latest`` (H, W), the time in seconds of each pixel's latest event
+      in the window (NaN where none): within one sample of that time, i.e.
+      what was there when the pixel last fired (a textured layer uncovered by
+      an edge and firing afterwards gets its own motion);
+    - without it, or where it is NaN: at any time of the window.
+
+    Where the chosen layer is the one visible at ``t0`` the result is
+    :func:`displacement_between`'s, mask included.
 
     Returns ``(displacement (H, W, 2) float32 px, mask (H, W) bool)``.
     """
     if not (tau > 0 and dt > 0):
         raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
+    h, w = renderer.shape
+    if latest is not None and np.shape(latest) != (h, w):
+        raise ValueError(f"latest must have the sensor shape {(h, w)}, got {np.shape(latest)}")
     disp, mask = displacement_between(renderer, t0, t0 + dt)
     layer0, clear0 = visible_layer(renderer, t0)
     n = int(np.ceil((tau + dt) / EDGE_SAMPLE_PERIOD)) + 1
-    top = np.where(clear0, layer0, -1)
-    for t in np.linspace(t0 - tau, t0 + dt, n):
+    times = np.linspace(t0 - tau, t0 + dt, n)
+    touching = np.full((n, h, w), -1, np.int16)  # topmost layer touching each pixel per sample
+    for s, t in enumerate(times):
         _, highest = renderer.coverage(float(t))
         for k in range(highest.shape[0]):  # an edge that only grazed a pixel still fired it
-            top = np.where(highest[k] > _NONE, np.maximum(top, k), top)
+            touching[s][highest[k] > _NONE] = k
+    top = np.maximum(np.where(clear0, layer0, -1), touching.max(axis=0))
+    if latest is not None:
+        fired = np.isfinite(latest)
+        nearest = np.clip(np.rint((np.where(fired, latest, t0) - times[0]) / (times[1] - times[0])), 0, n - 1)
+        around = [np.take_along_axis(touching, np.clip(nearest + o, 0, n - 1).astype(np.int64)[None], 0)[0]
+                  for o in (-1, 0, 1)]
+        top = np.where(fired, np.maximum.reduce(around), top)
     swept = (top >= 0) & ~(clear0 & (top == layer0))
-    h, w = renderer.shape
     pts = _pixel_grid((h, w))
     disp = disp.astype(np.float64)
     for k in np.unique(top[swept]):
