@@ -19,7 +19,7 @@ _BORDER_CODES = {name: code for code, name in enumerate(BORDER_MODES)}
 _TRANSPARENT, _REFLECT, _REPEAT, _CLAMP = (_BORDER_CODES[m] for m in ("transparent", "reflect", "repeat", "clamp"))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _fold(i, n, border):
     """Map an integer texel index into [0, n) by the border rule; -1 if transparent and outside."""
     if 0 <= i < n:
@@ -148,12 +148,23 @@ def _composite(out, tex, alpha, has_alpha, hinv, border, ss):
 
 
 @numba.njit(cache=True, parallel=True)
-def _coverage_range(lo, hi, cover, hinv, border, ss):
+def _coverage_range(lo, hi, cover, opaque, hinv, border, ss):
     """Min and max over each pixel's ``ss x ss`` samples of a layer's bilinear alpha."""
     hh, ww = lo.shape
+    th, tw = cover.shape
     step = 1.0 / ss
     off = 0.5 * step - 0.5
     for j in numba.prange(hh):
+        # An opaque layer covers a whole row fully when the row's first and last
+        # sample rows lie inside its texture (see _composite for why this suffices).
+        y_top, y_bottom = j + off, j + (ss - 1) * step + off
+        x_right = ww - 1 + (ss - 1) * step + off
+        if opaque and (_interior(hinv, off, y_top, tw, th) and _interior(hinv, x_right, y_top, tw, th)
+                       and _interior(hinv, off, y_bottom, tw, th) and _interior(hinv, x_right, y_bottom, tw, th)):
+            for i in range(ww):
+                lo[j, i] = 1.0
+                hi[j, i] = 1.0
+            continue
         for i in range(ww):
             a_min, a_max = 1.0, 0.0
             for sj in range(ss):
@@ -165,7 +176,8 @@ def _coverage_range(lo, hi, cover, hinv, border, ss):
                     if z > 0.0:
                         u = (hinv[0, 0] * x + hinv[0, 1] * y + hinv[0, 2]) / z
                         v = (hinv[1, 0] * x + hinv[1, 1] * y + hinv[1, 2]) / z
-                        a, _ = _sample(cover, cover, False, u, v, border)
+                        if not (border == _TRANSPARENT and (u <= -1.0 or v <= -1.0 or u >= tw or v >= th)):
+                            a, _ = _sample(cover, cover, False, u, v, border)
                     a_min = min(a_min, a)
                     a_max = max(a_max, a)
             lo[j, i] = a_min
@@ -239,9 +251,10 @@ class PlanarRenderer:
         h, w = self.shape
         lowest = np.empty((len(self._layers), h, w), np.float32)
         highest = np.empty_like(lowest)
-        for k, (layer, _, _, _, cover) in enumerate(self._layers):
+        for k, (layer, _, _, has_alpha, cover) in enumerate(self._layers):
             hinv = np.linalg.inv(layer.motion.homography(float(t)))
-            _coverage_range(lowest[k], highest[k], cover, hinv, _BORDER_CODES[layer.border], self.supersampling)
+            _coverage_range(lowest[k], highest[k], cover, not has_alpha, hinv, _BORDER_CODES[layer.border],
+                            self.supersampling)
         return lowest, highest
 
 
