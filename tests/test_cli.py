@@ -58,3 +58,12 @@ def test_info_and_preview_describe_a_simulated_file(tmp_path, capsys):
     png = tmp_path / "r.png"
     assert main(["preview", str(out), "-o", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulating_to_text_writes_events_only(tmp_path, capsys):
+    from tsmsim.io import read_events
+
+    out = tmp_path / "r.txt"
+    assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.01"]) == 0
+    assert "text files hold events only" in capsys.readouterr().out
+    assert len(read_events(out)) > 100

@@ -120,7 +120,7 @@ def _configs(args):
 def run_simulation(scene_name: str, output: Path, args, quiet: bool = False) -> dict:
     """Simulate ``scene_name`` into ``output`` (streamed), return a summary dict."""
     from tsmsim.groundtruth import compute_ground_truth
-    from tsmsim.io import EventFileWriter
+    from tsmsim.io import FORMATS, EventFileWriter
     from tsmsim.render.planar import PlanarRenderer
     from tsmsim.scene import load_scene
     from tsmsim.simulate import default_ground_truth_times, simulate_chunks
@@ -135,11 +135,15 @@ def run_simulation(scene_name: str, output: Path, args, quiet: bool = False) -> 
         "sensor": {k: getattr(sensor, k) for k in sensor.__dataclass_fields__},
         "sampling": {k: getattr(sampling, k) for k in sampling.__dataclass_fields__},
     }
+    # Text files hold events only: the scene, metadata and ground truth need .h5 or .npz.
+    file_format = FORMATS.get(Path(output).suffix.lower())  # unknown: the writer says so
+    events_only = bool(file_format and file_format.EVENTS_ONLY)
     progress = _Progress(t0, t1, "simulating") if not quiet else None
     render_times: list[float] = []
     started = time.perf_counter()
-    with EventFileWriter(output, scene.camera.width, scene.camera.height, scene_toml=scene.source,
-                         metadata=metadata) as writer:
+    with EventFileWriter(output, scene.camera.width, scene.camera.height,
+                         scene_toml=None if events_only else scene.source,
+                         metadata=None if events_only else metadata) as writer:
         for chunk in simulate_chunks(scene, sensor, sampling, args.seed, args.supersampling, t0, t1,
                                      progress=progress, render_times=render_times):
             writer.append(chunk)
@@ -147,6 +151,8 @@ def run_simulation(scene_name: str, output: Path, args, quiet: bool = False) -> 
             progress.close()
         elapsed = time.perf_counter() - started
         times, intervals = default_ground_truth_times(t0, t1, args.gt_period, args.gt_dt)
+        if events_only:
+            times, intervals = times[:0], intervals[:0]
         renderer = PlanarRenderer(scene, args.supersampling)
         for start in range(0, max(len(times), len(intervals)), GT_BATCH):  # bounded memory
             batch = slice(start, start + GT_BATCH)
@@ -160,7 +166,10 @@ def _print_simulation_summary(s: dict) -> None:
     rate = s["events"] / s["seconds"] if s["seconds"] > 0 else float("nan")
     print(f"scene {s['scene']}: {s['events']:,} events over {s['t_end'] - s['t_start']:.3f} s "
           f"from {s['frames']} renders in {s['seconds']:.2f} s ({rate / 1e6:.2f} M events/s)")
-    print(f"ground truth: {s['gt_times']} velocity maps, {s['gt_intervals']} displacement maps")
+    if s["gt_times"] or s["gt_intervals"]:
+        print(f"ground truth: {s['gt_times']} velocity maps, {s['gt_intervals']} displacement maps")
+    else:
+        print("ground truth: none (text files hold events only; write .h5 or .npz for ground truth)")
     print(f"wrote {s['output']}")
 
 
