@@ -19,12 +19,12 @@ from estimator.losses import make_loss
 from estimator.metrics import FlowMetrics, evaluate_flow, event_mask
 from estimator.solvers import DENSE_METHODS, dense_flow
 from estimator.solvers.patch import estimate_patch_flow
+from tsmsim.events import Events
 from tsmsim.groundtruth import event_flow_truth
 from tsmsim.render.planar import PlanarRenderer
 from tsmsim.scene import load_scene
 from tsmsim.sensor import SensorConfig
 from tsmsim.simulate import simulate_chunks
-from tsmsim.events import Events
 
 __all__ = ["AccuracyRow", "Window", "accuracy_rows", "format_rows", "simulate_window"]
 
@@ -61,7 +61,7 @@ def simulate_window(scene_name: str, t0: float = DEFAULT_T0, tau: float = DEFAUL
                     sensor: SensorConfig = SensorConfig(), seed: int = 0) -> Window:
     """Simulate ``scene_name`` up to ``t0 + dt`` and pair the events with their truth."""
     scene = load_scene(scene_name)
-    if not 0 <= t0 - tau and t0 + dt <= scene.duration:
+    if not (0 <= t0 - tau and t0 + dt <= scene.duration):
         raise ValueError(f"window ({t0 - tau}, {t0 + dt}] s must lie inside the scene's 0..{scene.duration} s")
     chunks = list(simulate_chunks(scene, sensor, seed=seed, t_end=t0 + dt))
     events = Events.concatenate(chunks, scene.camera.width, scene.camera.height)
