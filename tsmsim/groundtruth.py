@@ -127,12 +127,10 @@ def _pixel_grid(shape: tuple[int, int]) -> np.ndarray:
 
 def _layer_velocity(motion, t: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (px/s) and depth sign of image ``points`` (..., 3) on one layer."""
-    h_t = motion.homography(t)
-    m = motion.homography_derivative(t) @ np.linalg.inv(h_t)
-    q = points @ m.T  # d/dt of the homogeneous image point, with the point at scale 1
+    inv = np.linalg.inv(motion.homography(t))
+    q = points @ (motion.homography_derivative(t) @ inv).T  # d/dt of the image point, at scale 1
     vel = q[..., :2] - points[..., :2] * q[..., 2:3]
-    z = points @ np.linalg.inv(h_t).T
-    return vel, z[..., 2] > 0
+    return vel, (points @ inv[2]) > 0
 
 
 def velocity_at(renderer: "PlanarRenderer", t: float) -> tuple[np.ndarray, np.ndarray]:

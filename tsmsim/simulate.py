@@ -99,8 +99,16 @@ def simulate_chunks(
     use_brightness = sampling.max_log_change is not None
     log_prev = log_intensity(image, sensor.log_eps) if use_brightness else None
     log_rate, pending, n_pending = 0.0, [], 0
+    speeds: dict[float, float] = {}  # a step's end speed is the next step's start speed
+
+    def speed_at(when: float) -> float:
+        if when not in speeds:
+            speeds.clear()  # only the latest times are asked again
+            speeds[when] = max_speed(renderer, when)
+        return speeds[when]
+
     while t < t1:
-        t_next = next_sample_time_checked(t, t1, lambda when: max_speed(renderer, when), sampling, log_rate)
+        t_next = next_sample_time_checked(t, t1, speed_at, sampling, log_rate)
         image = renderer.render(t_next)
         chunk = model.step(image, t_next)
         if use_brightness:

@@ -27,11 +27,9 @@ def event_frame(events: Events, t_start: float, t_end: float) -> np.ndarray:
     """
     sel = events.between(t_start, t_end)
     h, w = events.shape
-    on = np.zeros(h * w)
-    off = np.zeros(h * w)
     flat = sel.y.astype(np.int64) * w + sel.x.astype(np.int64)
-    np.add.at(on, flat[sel.p > 0], 1.0)
-    np.add.at(off, flat[sel.p < 0], 1.0)
+    on = np.bincount(flat[sel.p > 0], minlength=h * w).astype(np.float64)
+    off = np.bincount(flat[sel.p < 0], minlength=h * w).astype(np.float64)
     on = np.clip(on / 3.0, 0, 1).reshape(h, w, 1)
     off = np.clip(off / 3.0, 0, 1).reshape(h, w, 1)
     img = 255.0 * (1 - on - off).clip(0, 1) + on * _ON + off * _OFF

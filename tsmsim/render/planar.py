@@ -16,7 +16,7 @@ from tsmsim.scene.scene import BORDER_MODES, Scene
 __all__ = ["PlanarRenderer", "render"]
 
 _BORDER_CODES = {name: code for code, name in enumerate(BORDER_MODES)}
-_TRANSPARENT, _REFLECT, _REPEAT, _CLAMP = (_BORDER_CODES[m] for m in ("transparent", "reflect", "repeat", "clamp"))
+_TRANSPARENT, _REPEAT, _CLAMP = (_BORDER_CODES[m] for m in ("transparent", "repeat", "clamp"))  # reflect: the rest
 
 
 @numba.njit(cache=True)
