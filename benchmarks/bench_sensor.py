@@ -46,7 +46,7 @@ def brick_frames(n_frames: int) -> list[np.ndarray]:
 
 def run_once(frames: list[np.ndarray]) -> tuple[float, float, int]:
     """Wall and thread-CPU seconds spent in ``step`` over all frames, and the number of events."""
-    model = PixelModel(HEIGHT, WIDTH, CONFIG)
+    model = PixelModel(height=HEIGHT, width=WIDTH, config=CONFIG)
     model.reset(frames[0], 0.0)
     n_events = 0
     wall, cpu = time.perf_counter(), time.thread_time()
@@ -57,7 +57,7 @@ def run_once(frames: list[np.ndarray]) -> tuple[float, float, int]:
 
 def stage_times(frames: list[np.ndarray]) -> dict[str, float]:
     """Thread-CPU seconds per frame of each stage of ``step``, timed separately."""
-    model = PixelModel(HEIGHT, WIDTH, CONFIG)
+    model = PixelModel(height=HEIGHT, width=WIDTH, config=CONFIG)
     model.reset(frames[0], 0.0)
     totals = dict.fromkeys(("log + checks", "pixel kernel", "sort by time"), 0.0)
     for k in range(1, len(frames)):

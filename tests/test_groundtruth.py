@@ -213,8 +213,7 @@ def test_event_flow_truth_follows_what_was_there_at_each_pixels_latest_event():
 def test_latest_times_are_each_pixels_last_event_in_the_window():
     from tsmsim.events import Events
 
-    ev = Events(np.array([1, 1, 2, 1]), np.array([0, 0, 1, 0]), np.array([0.1, 0.2, 0.3, 0.4]),
-                np.array([1, -1, 1, 1]), 3, 2)
+    ev = Events(np.array([1, 1, 2, 1]), np.array([0, 0, 1, 0]), np.array([0.1, 0.2, 0.3, 0.4]), np.array([1, -1, 1, 1]), width=3, height=2)
     latest = ev.latest_times(0.1, 0.3)  # (0.1, 0.3]: the first event is outside
     assert latest[0, 1] == 0.2 and latest[1, 2] == 0.3
     assert np.isnan(latest[0, 0]) and np.isnan(latest).sum() == 4

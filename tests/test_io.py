@@ -38,7 +38,7 @@ def event_sets(draw, max_side=300, max_events=40):
     x = draw(arrays(np.uint16, n, elements=st.integers(0, width - 1)))
     y = draw(arrays(np.uint16, n, elements=st.integers(0, height - 1)))
     p = draw(arrays(np.int8, n, elements=st.sampled_from([-1, 1])))
-    return Events(x, y, t, p, width, height)
+    return Events(x, y, t, p, width=width, height=height)
 
 
 @st.composite
@@ -83,13 +83,12 @@ def assert_ground_truth_identical(read: GroundTruth, written: GroundTruth) -> No
 
 def random_events(rng: np.random.Generator, n: int, width: int = 64, height: int = 48,
                   duration: float = 0.5) -> Events:
-    return Events(rng.integers(0, width, n), rng.integers(0, height, n),
-                  np.sort(rng.uniform(0.0, duration, n)), rng.choice([-1, 1], n), width, height)
+    return Events(rng.integers(0, width, n), rng.integers(0, height, n), np.sort(rng.uniform(0.0, duration, n)), rng.choice([-1, 1], n), width=width, height=height)
 
 
 def split(events: Events, cuts) -> list[Events]:
     bounds = [0, *sorted(cuts), len(events)]
-    return [Events(events.x[a:b], events.y[a:b], events.t[a:b], events.p[a:b], events.width, events.height)
+    return [Events(events.x[a:b], events.y[a:b], events.t[a:b], events.p[a:b], width=events.width, height=events.height)
             for a, b in zip(bounds[:-1], bounds[1:])]
 
 
@@ -122,7 +121,7 @@ def test_ground_truth_scene_and_metadata_round_trip_bit_for_bit(tmp_path_factory
 
 @pytest.mark.parametrize("suffix", SUFFIXES)
 def test_empty_event_set_round_trips(tmp_path, suffix):
-    events = Events.empty(7, 5)
+    events = Events.empty(width=7, height=5)
     path = write_events(tmp_path / f"empty{suffix}", events)
     assert_events_identical(read_events(path), events)
 
@@ -154,7 +153,7 @@ def dsec_ms_to_idx(t_us: np.ndarray) -> np.ndarray:
 def test_hdf5_integer_times_and_ms_to_idx_follow_dsec(tmp_path_factory, events, data):
     cuts = data.draw(st.lists(st.integers(0, len(events)), max_size=4))
     path = tmp_path_factory.mktemp("dsec") / "events.h5"
-    with EventFileWriter(path, events.width, events.height) as writer:
+    with EventFileWriter(path, width=events.width, height=events.height) as writer:
         for chunk in split(events, cuts):
             writer.append(chunk)
     with h5py.File(path, "r") as file:
@@ -171,7 +170,7 @@ def test_hdf5_integer_times_and_ms_to_idx_follow_dsec(tmp_path_factory, events, 
 def test_ms_to_idx_is_built_across_many_buffer_flushes(tmp_path):
     events = random_events(np.random.default_rng(2), 3 * EVENT_CHUNK + 123, duration=2.0)
     cuts = np.random.default_rng(3).integers(0, len(events), 40)
-    with EventFileWriter(tmp_path / "long.h5", events.width, events.height) as writer:
+    with EventFileWriter(tmp_path / "long.h5", width=events.width, height=events.height) as writer:
         for chunk in split(events, cuts):
             writer.append(chunk)
     with h5py.File(writer.path, "r") as file:
@@ -211,7 +210,7 @@ def test_streaming_in_chunks_equals_writing_at_once(tmp_path_factory, suffix, ev
     cuts = data.draw(st.lists(st.integers(0, len(events)), max_size=8))
     folder = tmp_path_factory.mktemp("stream")
     at_once = write_events(folder / f"once{suffix}", events)
-    with EventFileWriter(folder / f"chunks{suffix}", events.width, events.height) as writer:
+    with EventFileWriter(folder / f"chunks{suffix}", width=events.width, height=events.height) as writer:
         for chunk in split(events, cuts):
             writer.append(chunk)
     assert writer.n_events == len(events)
@@ -221,7 +220,7 @@ def test_streaming_in_chunks_equals_writing_at_once(tmp_path_factory, suffix, ev
 def test_streamed_hdf5_datasets_equal_those_written_at_once(tmp_path):
     events = random_events(np.random.default_rng(5), 2 * EVENT_CHUNK + 7)
     at_once = write_events(tmp_path / "once.h5", events)
-    with EventFileWriter(tmp_path / "chunks.h5", events.width, events.height) as writer:
+    with EventFileWriter(tmp_path / "chunks.h5", width=events.width, height=events.height) as writer:
         for chunk in split(events, np.random.default_rng(6).integers(0, len(events), 100)):
             writer.append(chunk)
     with h5py.File(at_once, "r") as once, h5py.File(writer.path, "r") as chunked:
@@ -235,11 +234,11 @@ def test_streaming_memory_stays_bounded(tmp_path, suffix):
     n_chunks, chunk_size = 60, 20_000  # 1.2 M events, 15.6 MB of event arrays
     tracemalloc.start()
     try:
-        with EventFileWriter(tmp_path / f"big{suffix}", 346, 260) as writer:
+        with EventFileWriter(tmp_path / f"big{suffix}", width=346, height=260) as writer:
             baseline = tracemalloc.get_traced_memory()[0]
             for i in range(n_chunks):
                 chunk = random_events(rng, chunk_size, 346, 260, duration=0.01)
-                writer.append(Events(chunk.x, chunk.y, chunk.t + 0.01 * i, chunk.p, 346, 260))
+                writer.append(Events(chunk.x, chunk.y, chunk.t + 0.01 * i, chunk.p, width=346, height=260))
             del chunk
             held = tracemalloc.get_traced_memory()[0] - baseline
     finally:
@@ -256,7 +255,7 @@ def test_streaming_memory_stays_bounded(tmp_path, suffix):
 def test_exception_in_with_block_leaves_no_file(tmp_path, suffix):
     events = random_events(np.random.default_rng(8), 50)
     with pytest.raises(RuntimeError, match="simulated failure"):
-        with EventFileWriter(tmp_path / f"broken{suffix}", events.width, events.height) as writer:
+        with EventFileWriter(tmp_path / f"broken{suffix}", width=events.width, height=events.height) as writer:
             writer.append(events)
             raise RuntimeError("simulated failure")
     assert list(tmp_path.iterdir()) == []
@@ -268,7 +267,7 @@ def test_failed_rewrite_keeps_previous_file(tmp_path, suffix):
     first = random_events(rng, 30)
     path = write_events(tmp_path / f"keep{suffix}", first)
     with pytest.raises(ValueError, match="time order"):
-        with EventFileWriter(path, first.width, first.height) as writer:
+        with EventFileWriter(path, width=first.width, height=first.height) as writer:
             writer.append(first.between(0.25, 1.0))
             writer.append(first.between(0.0, 0.25))
     assert list(tmp_path.iterdir()) == [path]
@@ -280,7 +279,7 @@ def test_second_write_replaces_file_atomically(tmp_path, suffix):
     rng = np.random.default_rng(10)
     first, second = random_events(rng, 30), random_events(rng, 40)
     path = write_events(tmp_path / f"again{suffix}", first)
-    with EventFileWriter(path, second.width, second.height) as writer:
+    with EventFileWriter(path, width=second.width, height=second.height) as writer:
         writer.append(second)
         assert_events_identical(read_events(path), first)  # untouched until close
         assert len(list(tmp_path.iterdir())) == 2  # the final file and the hidden temporary one
@@ -332,7 +331,7 @@ def test_text_without_header_is_rejected(tmp_path):
 @pytest.mark.parametrize("line", ["0.1 1 2", "0.1 1 2 1 9", "0.1 1 2.5 1"])
 def test_text_with_wrong_columns_is_rejected(tmp_path, line):
     path = tmp_path / "cols.txt"
-    write_events(path, Events.empty(4, 4))
+    write_events(path, Events.empty(width=4, height=4))
     with open(path, "a") as handle:
         handle.write(line + "\n")
     with pytest.raises(ValueError, match=r"cols\.txt: expected lines of four columns 't x y p'"):
@@ -342,7 +341,7 @@ def test_text_with_wrong_columns_is_rejected(tmp_path, line):
 @pytest.mark.parametrize("line, what", [("0.1 4 0 +1", "x"), ("0.1 0 0 0", "polarity")])
 def test_text_with_out_of_range_values_is_rejected(tmp_path, line, what):
     path = tmp_path / "range.txt"
-    write_events(path, Events.empty(4, 4))
+    write_events(path, Events.empty(width=4, height=4))
     with open(path, "a") as handle:
         handle.write(line + "\n")
     with pytest.raises(ValueError, match=rf"range\.txt: event {what}"):
@@ -351,15 +350,15 @@ def test_text_with_out_of_range_values_is_rejected(tmp_path, line, what):
 
 def test_unknown_suffix_names_it_and_lists_known(tmp_path):
     with pytest.raises(ValueError, match=r"'\.csv'.*\.h5, \.hdf5, \.npz, \.txt"):
-        write_events(tmp_path / "events.csv", Events.empty(2, 2))
+        write_events(tmp_path / "events.csv", Events.empty(width=2, height=2))
     with pytest.raises(ValueError, match=r"'\.csv'"):
         read_events(tmp_path / "events.csv")
 
 
 def test_text_refuses_ground_truth_scene_and_metadata(tmp_path):
-    events = Events.empty(3, 2)
+    events = Events.empty(width=3, height=2)
     with pytest.raises(ValueError, match="events only, not ground truth"):
-        write_events(tmp_path / "e.txt", events, ground_truth=GroundTruth.empty(2, 3))
+        write_events(tmp_path / "e.txt", events, ground_truth=GroundTruth.empty(height=2, width=3))
     with pytest.raises(ValueError, match="events only, not a scene"):
         write_events(tmp_path / "e.txt", events, scene_toml="a = 1")
     with pytest.raises(ValueError, match="events only, not metadata"):
@@ -368,27 +367,23 @@ def test_text_refuses_ground_truth_scene_and_metadata(tmp_path):
 
 
 @pytest.mark.parametrize("suffix", SUFFIXES)
-def test_appending_events_off_the_sensor_raises(tmp_path, suffix):
-    off_sensor = Events([1, 4], [0, 0], [0.0, 0.1], [1, 1], 4, 4)
-    with pytest.raises(ValueError, match="out of the 4x4 sensor"):
-        with EventFileWriter(tmp_path / f"off{suffix}", 4, 4) as writer:
-            writer.append(off_sensor)
+def test_appending_events_of_another_sensor_raises(tmp_path, suffix):
     with pytest.raises(ValueError, match="chunk is for a 5x4 sensor"):
-        with EventFileWriter(tmp_path / f"off{suffix}", 4, 4) as writer:
-            writer.append(Events.empty(5, 4))
+        with EventFileWriter(tmp_path / f"off{suffix}", width=4, height=4) as writer:
+            writer.append(Events.empty(width=5, height=4))
     assert list(tmp_path.iterdir()) == []
 
 
 def test_ground_truth_of_another_size_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"velocity images are \(3, 4\) \(H, W\).*\(5, 4\)"):
-        write_events(tmp_path / "gt.h5", Events.empty(4, 5), ground_truth=GroundTruth.empty(3, 4))
+        write_events(tmp_path / "gt.h5", Events.empty(width=4, height=5), ground_truth=GroundTruth.empty(height=3, width=4))
 
 
 def test_metadata_that_json_would_change_is_refused(tmp_path):
     with pytest.raises(ValueError, match="JSON round trip"):
-        write_events(tmp_path / "m.h5", Events.empty(2, 2), metadata={"shape": (2, 3)})
+        write_events(tmp_path / "m.h5", Events.empty(width=2, height=2), metadata={"shape": (2, 3)})
     with pytest.raises(ValueError, match="JSON-serialisable"):
-        write_events(tmp_path / "m.h5", Events.empty(2, 2), metadata={"noise": float("nan")})
+        write_events(tmp_path / "m.h5", Events.empty(width=2, height=2), metadata={"noise": float("nan")})
 
 
 def _concatenated(parts: list[GroundTruth]) -> GroundTruth:
@@ -402,14 +397,14 @@ def test_ground_truth_written_in_batches_reads_back_as_one(tmp_path_factory, suf
     height, width = data.draw(st.integers(1, 6)), data.draw(st.integers(1, 6))
     parts = data.draw(st.lists(ground_truths(height, width), min_size=1, max_size=3))
     path = tmp_path_factory.mktemp("gt") / f"batches{suffix}"
-    with EventFileWriter(path, width, height) as writer:
+    with EventFileWriter(path, width=width, height=height) as writer:
         for part in parts:
             writer.write_ground_truth(part)
     assert_ground_truth_identical(read_ground_truth(path), _concatenated(parts))
 
 
 def test_scene_text_that_is_not_utf8_is_refused_before_writing(tmp_path):
-    events = Events.empty(4, 3)
+    events = Events.empty(width=4, height=3)
     with pytest.raises(ValueError, match="valid UTF-8"):
         write_events(tmp_path / "bad.h5", events, scene_toml="name = '\ud800'")
     assert not list(tmp_path.iterdir())

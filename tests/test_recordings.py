@@ -28,5 +28,5 @@ def test_real_recording_matches_its_published_description(name, size, count, spa
 
 def test_real_formats_are_read_only(tmp_path):
     with pytest.raises(ValueError, match="can be read but not written"):
-        EventFileWriter(tmp_path / "out.es", 320, 240)
+        EventFileWriter(tmp_path / "out.es", width=320, height=240)
     assert not list(tmp_path.iterdir())

@@ -42,7 +42,7 @@ def run_log_samples(model: PixelModel, times, log_images) -> Events:
     """Reset at the first sample, step through the others, join the chunks."""
     model.reset_log(log_images[0], times[0])
     chunks = [model.step_log(image, t) for t, image in zip(times[1:], log_images[1:])]
-    return Events.concatenate(chunks, model.shape[1], model.shape[0])
+    return Events.concatenate(chunks, width=model.shape[1], height=model.shape[0])
 
 
 def smooth_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
@@ -58,16 +58,16 @@ def smooth_texture(rng: np.random.Generator, height: int, width: int) -> np.ndar
 
 def moving_texture_run(config: SensorConfig, seed: int, n_steps: int = 12) -> Events:
     texture = smooth_texture(np.random.default_rng(123), 24, 32)
-    model = PixelModel(24, 32, config, seed=seed)
+    model = PixelModel(height=24, width=32, config=config, seed=seed)
     model.reset(texture, 0.0)
     chunks = [model.step(np.roll(texture, k, axis=1), 1e-3 * k) for k in range(1, n_steps + 1)]
-    return Events.concatenate(chunks, 32, 24)
+    return Events.concatenate(chunks, width=32, height=24)
 
 
 def test_static_scene_emits_no_events():
     texture = smooth_texture(np.random.default_rng(0), 20, 30)
     config = SensorConfig(threshold_mismatch=0.05, refractory_period=1e-4)
-    model = PixelModel(20, 30, config, seed=1)
+    model = PixelModel(height=20, width=30, config=config, seed=1)
     model.reset(texture, 0.0)
     counts = [len(model.step(texture, 1e-3 * k)) for k in range(1, 50)]
     assert counts == [0] * 49
@@ -75,7 +75,7 @@ def test_static_scene_emits_no_events():
 
 def test_ramp_example_matches_hand_computed_times():
     # L: 0 -> 1 over [0, 1] s, then 1 -> 0.4 over [1, 2] s, C = 0.25 (exact in binary).
-    model = PixelModel(1, 1, SensorConfig(contrast_threshold_pos=0.25, contrast_threshold_neg=0.25))
+    model = PixelModel(height=1, width=1, config=SensorConfig(contrast_threshold_pos=0.25, contrast_threshold_neg=0.25))
     events = run_log_samples(model, [0.0, 1.0, 2.0], [np.full((1, 1), v) for v in (0.0, 1.0, 0.4)])
     expected_t = [0.25, 0.5, 0.75, 1.0, 1 + 0.25 / 0.6, 1 + 0.5 / 0.6]
     np.testing.assert_allclose(events.t, expected_t, rtol=0, atol=TIME_TOLERANCE)
@@ -119,7 +119,7 @@ def test_counts_and_times_equal_analytic_crossings(ramps):
         times.append(t1)
         columns.append(knot_values[:, k + 1])
     config = SensorConfig(contrast_threshold_pos=c_pos, contrast_threshold_neg=c_neg)
-    model = PixelModel(1, n_pixels, config)
+    model = PixelModel(height=1, width=n_pixels, config=config)
     events = run_log_samples(model, times, [c.reshape(1, n_pixels) for c in columns])
     for x in range(n_pixels):
         expected = reference_crossings(list(knot_times), list(knot_values[x]), c_pos, c_neg)
@@ -143,7 +143,7 @@ def test_threshold_mismatch_never_loses_events_on_slow_ramps(seed, contrast, mis
     times = np.unique(times)
     config = SensorConfig(contrast_threshold_pos=contrast, contrast_threshold_neg=contrast,
                           threshold_mismatch=mismatch)
-    model = PixelModel(8, 8, config, seed=seed)
+    model = PixelModel(height=8, width=8, config=config, seed=seed)
     levels = -2.0 + sign * total_change * times
     events = run_log_samples(model, times, [np.full((8, 8), v) for v in levels])
     own_threshold = model.threshold_pos if sign > 0 else model.threshold_neg
@@ -186,7 +186,7 @@ def test_matches_a_plain_python_model(seed, n_steps, refractory, leak_rate, spee
     times = np.concatenate([[0.0], np.cumsum(rng.uniform(1e-4, 3e-3, n_steps))])
     logs = np.cumsum(rng.normal(0.0, speed, size=(n_steps + 1, 3, 4)), axis=0)
     config = SensorConfig(threshold_mismatch=0.05, refractory_period=refractory, leak_rate=leak_rate)
-    model = PixelModel(3, 4, config, seed=seed)
+    model = PixelModel(height=3, width=4, config=config, seed=seed)
     events = run_log_samples(model, times, list(logs))
     for y in range(3):
         for x in range(4):
@@ -207,7 +207,7 @@ def test_refractory_period_separates_events_of_a_pixel():
 
     def run(refractory):
         config = SensorConfig(refractory_period=refractory, shot_noise_rate=100.0)
-        return run_log_samples(PixelModel(4, 4, config, seed=3), times, list(levels))
+        return run_log_samples(PixelModel(height=4, width=4, config=config, seed=3), times, list(levels))
 
     with_period, without = run(period), run(0.0)
     assert len(with_period) < len(without) / 2
@@ -220,7 +220,7 @@ def test_refractory_period_separates_events_of_a_pixel():
 
 def test_refractory_suppressed_crossings_still_move_reference():
     config = SensorConfig(contrast_threshold_pos=0.2, contrast_threshold_neg=0.2, refractory_period=0.01)
-    model = PixelModel(1, 1, config)
+    model = PixelModel(height=1, width=1, config=config)
     model.reset_log(np.zeros((1, 1)), 0.0)
     # A fast rise of 5.5 C gives one event, then 2 C more within the period gives none ...
     assert len(model.step_log(np.full((1, 1), 1.1), 0.001)) == 1
@@ -249,11 +249,11 @@ def test_different_seed_gives_different_events():
 
 def test_shot_noise_count_is_within_five_sigma_of_rate():
     rate, duration, dt, shape = 20.0, 2.0, 0.01, (32, 32)
-    model = PixelModel(*shape, SensorConfig(shot_noise_rate=rate), seed=11)
+    model = PixelModel(height=shape[0], width=shape[1], config=SensorConfig(shot_noise_rate=rate), seed=11)
     image = np.full(shape, 0.5)
     model.reset(image, 0.0)
     chunks = [model.step(image, dt * k) for k in range(1, int(round(duration / dt)) + 1)]
-    events = Events.concatenate(chunks, shape[1], shape[0])
+    events = Events.concatenate(chunks, width=shape[1], height=shape[0])
     expected = rate * duration * shape[0] * shape[1]  # Poisson: variance = mean
     assert abs(len(events) - expected) <= 5 * np.sqrt(expected)
     n_on = int(np.sum(events.p == 1))  # Binomial(n, 1/2)
@@ -263,10 +263,10 @@ def test_shot_noise_count_is_within_five_sigma_of_rate():
 def test_leak_gives_on_events_at_leak_rate():
     leak, dt, n_steps, shape = 5.0, 0.01, 210, (6, 7)
     config = SensorConfig(leak_rate=leak, threshold_mismatch=0.05)
-    model = PixelModel(*shape, config, seed=2)
+    model = PixelModel(height=shape[0], width=shape[1], config=config, seed=2)
     image = np.full(shape, 0.3)
     model.reset(image, 0.0)
-    events = Events.concatenate([model.step(image, dt * k) for k in range(1, n_steps + 1)], shape[1], shape[0])
+    events = Events.concatenate([model.step(image, dt * k) for k in range(1, n_steps + 1)], width=shape[1], height=shape[0])
     assert np.all(events.p == 1)
     expected_times = np.arange(1, 11) / leak  # every 1/leak s up to 2.1 s, whatever the pixel's C+
     for y in range(shape[0]):
@@ -303,7 +303,7 @@ def test_non_numeric_config_raises_type_error():
 
 
 def test_bad_inputs_raise_clear_errors():
-    model = PixelModel(3, 4)
+    model = PixelModel(height=3, width=4)
     image = np.full((3, 4), 0.5)
     with pytest.raises(ValueError, match="before reset"):
         model.step(image, 1.0)
@@ -323,11 +323,11 @@ def test_bad_inputs_raise_clear_errors():
         model.step_log(np.full((3, 4), np.nan), 2.0)
     assert model.time == 1.0  # failed steps leave the state as it was
     with pytest.raises(ValueError, match="height"):
-        PixelModel(0, 4)
+        PixelModel(height=0, width=4)
     with pytest.raises(ValueError, match="width"):
-        PixelModel(4, 70000)
+        PixelModel(height=4, width=70000)
     with pytest.raises(TypeError, match="SensorConfig"):
-        PixelModel(4, 4, config={"leak_rate": 1.0})
+        PixelModel(height=4, width=4, config={"leak_rate": 1.0})
 
 
 @given(
@@ -338,7 +338,7 @@ def test_bad_inputs_raise_clear_errors():
 def test_events_are_sorted_and_lie_in_their_interval(seed, steps, shift):
     texture = smooth_texture(np.random.default_rng(seed), 16, 20)
     config = SensorConfig(threshold_mismatch=0.02, shot_noise_rate=200.0, contrast_threshold_pos=0.1)
-    model = PixelModel(16, 20, config, seed=seed)
+    model = PixelModel(height=16, width=20, config=config, seed=seed)
     model.reset(texture, 10.0)
     t_prev = 10.0
     for k, dt in enumerate(steps, start=1):
@@ -355,7 +355,7 @@ def test_events_are_sorted_and_lie_in_their_interval(seed, steps, shift):
 
 def test_ties_in_time_are_broken_by_pixel_index():
     # Every pixel sees the same ramp: each level is crossed by all pixels at one instant.
-    model = PixelModel(9, 11)
+    model = PixelModel(height=9, width=11)
     events = run_log_samples(model, [0.0, 1.0], [np.zeros((9, 11)), np.full((9, 11), 1.9)])
     assert len(events) == 9 * 11 * 9
     pixel = events.y.astype(np.int64) * 11 + events.x
@@ -366,7 +366,7 @@ def test_ties_in_time_are_broken_by_pixel_index():
 
 def test_more_events_than_pixels_are_all_kept():
     # 2 x 2 pixels, 60 crossings each: far more than the initial buffers hold.
-    model = PixelModel(2, 2, SensorConfig(contrast_threshold_pos=0.1))
+    model = PixelModel(height=2, width=2, config=SensorConfig(contrast_threshold_pos=0.1))
     values = np.array([[6.05, 3.05], [1.05, 0.05]])
     events = run_log_samples(model, [0.0, 1.0], [np.zeros((2, 2)), values])
     counts = np.zeros((2, 2), int)
@@ -378,7 +378,7 @@ def test_more_events_than_pixels_are_all_kept():
 def test_step_matches_step_log_of_log_intensity():
     texture = smooth_texture(np.random.default_rng(4), 12, 14).astype(np.float32)
     config = SensorConfig(log_eps=1e-2)
-    direct, via_log = PixelModel(12, 14, config), PixelModel(12, 14, config)
+    direct, via_log = PixelModel(height=12, width=14, config=config), PixelModel(height=12, width=14, config=config)
     direct.reset(texture, 0.0)
     via_log.reset_log(log_intensity(texture, 1e-2), 0.0)
     for k in range(1, 5):
@@ -388,7 +388,7 @@ def test_step_matches_step_log_of_log_intensity():
 
 def test_thresholds_are_drawn_once_and_clipped():
     config = SensorConfig(contrast_threshold_pos=0.05, contrast_threshold_neg=0.3, threshold_mismatch=0.05)
-    model = PixelModel(50, 60, config, seed=9)
+    model = PixelModel(height=50, width=60, config=config, seed=9)
     before = model.threshold_pos.copy(), model.threshold_neg.copy()
     texture = smooth_texture(np.random.default_rng(1), 50, 60)
     model.reset(texture, 0.0)

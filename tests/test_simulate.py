@@ -88,7 +88,7 @@ def test_streamed_chunks_equal_the_in_memory_run(monkeypatch):
     monkeypatch.setattr(sim, "CHUNK_EVENTS", 1000)
     chunks = list(simulate_chunks(scene))
     assert len(chunks) > 3
-    assert Events.concatenate(chunks, scene.camera.width, scene.camera.height) == whole
+    assert Events.concatenate(chunks, width=scene.camera.width, height=scene.camera.height) == whole
 
 
 def test_cli_simulation_writes_a_self_describing_file(tmp_path, monkeypatch):

@@ -141,7 +141,7 @@ def run_simulation(scene_name: str, output: Path, args, quiet: bool = False) -> 
     progress = _Progress(t0, t1, "simulating") if not quiet else None
     render_times: list[float] = []
     started = time.perf_counter()
-    with EventFileWriter(output, scene.camera.width, scene.camera.height,
+    with EventFileWriter(output, width=scene.camera.width, height=scene.camera.height,
                          scene_toml=None if events_only else scene.source,
                          metadata=None if events_only else metadata) as writer:
         for chunk in simulate_chunks(scene, sensor, sampling, args.seed, args.supersampling, t0, t1,

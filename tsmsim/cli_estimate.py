@@ -80,7 +80,7 @@ def estimate_file(events_path: str | Path, t0: float, tau: float, dt: float, met
     events = read_events(events_path)
     # Only the window (t0 - tau, t0 + dt] matters; slicing first keeps the solver's input
     # small (between() is half-open, so its end is nudged past t0 + dt).
-    window = events.between(t0 - tau, np.nextafter(t0 + dt, np.inf))
+    window = events.between(t0 - tau, t0 + dt)
     result = dense_flow(method, window, events.shape, t0, tau, dt)
     return FlowFile(result.flow, result.data_mask, t0, tau, dt, method, result.info)
 

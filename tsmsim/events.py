@@ -4,6 +4,9 @@ An event is ``(x, y, t, p)``: pixel column, pixel row, time in float64
 seconds and polarity +1 (brighter) or -1 (darker). :class:`Events` holds
 them as four parallel arrays sorted by time, with the sensor size, and
 slices them by time, polarity and region without copying where it can.
+
+Time windows follow one rule throughout tsmsim and the estimator: a window
+``(a, b]`` holds the events with ``a < t <= b``.
 """
 
 from __future__ import annotations
@@ -12,26 +15,99 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Events"]
+__all__ = ["Events", "MAX_SENSOR_SIDE"]
 
 COORD_DTYPE = np.uint16
 POLARITY_DTYPE = np.int8
 
+MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
+"""Largest sensor width or height in pixels: coordinates are stored as uint16."""
 
-@dataclass(frozen=True, eq=False)
+
+def _check_size(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer number of pixels, got {value!r}")
+    if not 1 <= int(value) <= MAX_SENSOR_SIDE:
+        raise ValueError(f"{name} must be in 1..{MAX_SENSOR_SIDE} pixels, got {value!r}")
+    return int(value)
+
+
+def _coordinates(name: str, values, size: int) -> np.ndarray:
+    """Pixel coordinates as uint16, refusing what a cast would silently change (-1, 1.7, 70000)."""
+    arr = np.asarray(values)
+    if arr.dtype == COORD_DTYPE:
+        coords = arr
+    else:
+        if arr.size and not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+            raise TypeError(f"events.{name} must hold integer pixel coordinates, got dtype {arr.dtype}")
+        if arr.size and np.issubdtype(arr.dtype, np.floating):
+            fractional = ~np.isfinite(arr) | (arr != np.round(arr))
+            if fractional.any():
+                raise ValueError(f"events.{name} must hold whole pixel coordinates, got "
+                                 f"{arr[fractional][0].item()!r} at index {np.flatnonzero(fractional)[0]}")
+        outside = (arr < 0) | (arr >= size)
+        if arr.size and outside.any():
+            raise ValueError(f"events.{name} must lie in 0..{size - 1} (the sensor), got "
+                             f"{arr[outside][0].item()!r} at index {np.flatnonzero(outside)[0]}")
+        coords = arr.astype(COORD_DTYPE)
+    if coords.size and int(coords.max()) >= size:
+        bad = int(np.argmax(coords >= size))
+        raise ValueError(f"events.{name} must lie in 0..{size - 1} (the sensor), got {int(coords[bad])} "
+                         f"at index {bad}")
+    return np.ascontiguousarray(coords)
+
+
+def _seconds(values) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.size and not np.issubdtype(arr.dtype, np.floating):
+        raise TypeError(
+            f"events.t must be float seconds, got dtype {arr.dtype}; integer timestamps are ambiguous "
+            "(microseconds? nanoseconds?): use Events.from_microseconds for integer microseconds"
+        )
+    t = np.ascontiguousarray(arr, dtype=np.float64)
+    if t.size:
+        finite = np.isfinite(t)
+        if not finite.all():
+            raise ValueError(f"events.t must be finite seconds, got {t[~finite][0].item()!r} at index "
+                             f"{np.flatnonzero(~finite)[0]}")
+        backwards = np.flatnonzero(t[1:] < t[:-1])
+        if backwards.size:
+            k = int(backwards[0])
+            raise ValueError(f"events.t must be non-decreasing, got t[{k}]={t[k].item()!r} s then "
+                             f"t[{k + 1}]={t[k + 1].item()!r} s")
+    return t
+
+
+def _polarity(values) -> np.ndarray:
+    arr = np.asarray(values)
+    bad = (arr != 1) & (arr != -1)
+    if arr.size and bad.any():
+        raise ValueError(f"events.p must be +1 or -1, got {arr[bad][0].item()!r} at index {np.flatnonzero(bad)[0]}")
+    return np.ascontiguousarray(arr, dtype=POLARITY_DTYPE)
+
+
+@dataclass(frozen=True, eq=False, init=False)
 class Events:
-    """Events of one sensor, sorted by time.
+    """Events of one sensor, sorted by time, validated on construction.
 
     Parameters
     ----------
-    x, y : (N,) uint16
-        Pixel column and row, ``0 <= x < width``, ``0 <= y < height``.
-    t : (N,) float64
-        Timestamps in seconds, non-decreasing.
-    p : (N,) int8
+    x, y : (N,) array_like of int
+        Pixel column and row, ``0 <= x < width``, ``0 <= y < height``. Stored
+        as uint16; values a cast would change (negative, fractional, too
+        large) are refused.
+    t : (N,) array_like of float
+        Timestamps in seconds, finite and non-decreasing. Integer arrays are
+        refused (their unit is ambiguous): see :meth:`from_microseconds`.
+    p : (N,) array_like
         Polarity, +1 or -1.
-    width, height : int
-        Sensor size in pixels.
+    width, height : int, keyword-only
+        Sensor size in pixels, 1 to :data:`MAX_SENSOR_SIDE`.
+
+    Raises
+    ------
+    ValueError, TypeError
+        Naming the array, the first bad value and its index.
     """
 
     x: np.ndarray
@@ -41,46 +117,60 @@ class Events:
     width: int
     height: int
 
-    def __post_init__(self) -> None:
-        if int(self.width) <= 0 or int(self.height) <= 0:
-            raise ValueError(
-                f"sensor size must be positive, got width={self.width}, height={self.height}"
-            )
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
-        object.__setattr__(self, "x", np.ascontiguousarray(self.x, dtype=COORD_DTYPE))
-        object.__setattr__(self, "y", np.ascontiguousarray(self.y, dtype=COORD_DTYPE))
-        object.__setattr__(self, "t", np.ascontiguousarray(self.t, dtype=np.float64))
-        object.__setattr__(self, "p", np.ascontiguousarray(self.p, dtype=POLARITY_DTYPE))
-        n = self.t.shape[0]
-        for name in ("x", "y", "t", "p"):
-            arr = getattr(self, name)
-            if arr.ndim != 1 or arr.shape[0] != n:
-                raise ValueError(
-                    f"events.{name} must be a 1-D array of length {n} (the length of t), "
-                    f"got shape {arr.shape}"
-                )
+    def __init__(self, x, y, t, p, *, width: int, height: int) -> None:
+        width, height = _check_size("width", width), _check_size("height", height)
+        t = _seconds(t)
+        columns = {"x": _coordinates("x", x, width), "y": _coordinates("y", y, height), "t": t, "p": _polarity(p)}
+        for name, arr in columns.items():
+            if arr.ndim != 1 or arr.shape[0] != t.shape[0]:
+                raise ValueError(f"events.{name} must be a 1-D array of length {t.shape[0]} (the length of t), "
+                                 f"got shape {arr.shape}")
+        self._set(columns["x"], columns["y"], t, columns["p"], width, height)
+
+    def _set(self, x, y, t, p, width, height) -> None:
+        for name, value in zip(("x", "y", "t", "p", "width", "height"), (x, y, t, p, width, height)):
+            object.__setattr__(self, name, value)
 
     @classmethod
-    def empty(cls, width: int, height: int) -> "Events":
+    def _trusted(cls, x, y, t, p, width: int, height: int) -> "Events":
+        """Wrap arrays already known valid (slices of valid events), skipping the checks."""
+        events = cls.__new__(cls)
+        events._set(x, y, t, p, width, height)
+        return events
+
+    @classmethod
+    def from_microseconds(cls, x, y, t_us, p, *, width: int, height: int) -> "Events":
+        """Events whose timestamps are integer microseconds; ``t`` becomes ``t_us / 1e6`` s.
+
+        Exact for every integer below 2**53 us (285 years).
+        """
+        t_us = np.asarray(t_us)
+        if t_us.size and not np.issubdtype(t_us.dtype, np.integer):
+            raise TypeError(f"t_us must be integer microseconds, got dtype {t_us.dtype}")
+        return cls(x, y, t_us.astype(np.float64) / 1e6, p, width=width, height=height)
+
+    @classmethod
+    def empty(cls, *, width: int, height: int) -> "Events":
         """No events, for a sensor of ``width`` x ``height`` pixels."""
-        return cls(
-            np.empty(0, COORD_DTYPE), np.empty(0, COORD_DTYPE),
-            np.empty(0, np.float64), np.empty(0, POLARITY_DTYPE), width, height,
-        )
+        return cls(np.empty(0, COORD_DTYPE), np.empty(0, COORD_DTYPE), np.empty(0, np.float64),
+                   np.empty(0, POLARITY_DTYPE), width=width, height=height)
 
     @classmethod
-    def concatenate(cls, chunks: "list[Events]", width: int, height: int) -> "Events":
-        """Join time-ordered chunks (each sorted, each after the previous)."""
+    def concatenate(cls, chunks: "list[Events]", *, width: int, height: int) -> "Events":
+        """Join time-ordered chunks of one sensor (each sorted, each after the previous)."""
+        for k, chunk in enumerate(chunks):
+            if chunk.shape != (height, width):
+                raise ValueError(f"chunk {k} is for a {chunk.width}x{chunk.height} sensor, "
+                                 f"expected {width}x{height}")
+        chunks = [c for c in chunks if len(c)]
+        for k in range(1, len(chunks)):
+            if chunks[k].t[0] < chunks[k - 1].t[-1]:
+                raise ValueError(f"chunks must come in time order: a chunk starts at {chunks[k].t[0]!r} s, "
+                                 f"before the previous one ends at {chunks[k - 1].t[-1]!r} s")
         if not chunks:
-            return cls.empty(width, height)
-        return cls(
-            np.concatenate([c.x for c in chunks]),
-            np.concatenate([c.y for c in chunks]),
-            np.concatenate([c.t for c in chunks]),
-            np.concatenate([c.p for c in chunks]),
-            width, height,
-        )
+            return cls.empty(width=width, height=height)
+        return cls._trusted(*(np.concatenate([getattr(c, f) for c in chunks]) for f in ("x", "y", "t", "p")),
+                            width, height)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -90,31 +180,23 @@ class Events:
         """Sensor shape ``(height, width)``, the shape of an image of it."""
         return (self.height, self.width)
 
+    @property
+    def time_span(self) -> tuple[float, float] | None:
+        """``(first, last)`` event time in seconds, None without events."""
+        return (float(self.t[0]), float(self.t[-1])) if len(self) else None
+
     def validate(self) -> None:
-        """Raise ``ValueError`` unless the events are in range and time-sorted."""
-        if len(self) == 0:
-            return
-        if int(self.x.max()) >= self.width or int(self.y.max()) >= self.height:
-            raise ValueError(
-                f"event coordinates out of the {self.width}x{self.height} sensor: "
-                f"max x={int(self.x.max())}, max y={int(self.y.max())}"
-            )
-        bad = np.flatnonzero((self.p != 1) & (self.p != -1))
-        if bad.size:
-            raise ValueError(f"polarity must be +1 or -1, got {int(self.p[bad[0]])} at index {bad[0]}")
-        if not np.all(np.isfinite(self.t)):
-            raise ValueError("event timestamps must be finite")
-        if np.any(np.diff(self.t) < 0):
-            raise ValueError("event timestamps must be non-decreasing")
+        """Check again (the arrays are mutable): raise ``ValueError`` unless in range and time-sorted."""
+        Events(self.x, self.y, self.t, self.p, width=self.width, height=self.height)
 
     def _take(self, sl) -> "Events":
-        return Events(self.x[sl], self.y[sl], self.t[sl], self.p[sl], self.width, self.height)
+        return Events._trusted(self.x[sl], self.y[sl], self.t[sl], self.p[sl], self.width, self.height)
 
     def between(self, t_start: float, t_end: float) -> "Events":
-        """Events with ``t_start <= t < t_end`` (a view, found by binary search)."""
+        """Events of the window ``(t_start, t_end]``: ``t_start < t <= t_end`` (a view, by binary search)."""
         if not t_end >= t_start:
             raise ValueError(f"empty or reversed window: t_start={t_start}, t_end={t_end}")
-        i0, i1 = np.searchsorted(self.t, [t_start, t_end], side="left")
+        i0, i1 = np.searchsorted(self.t, [t_start, t_end], side="right")
         return self._take(slice(int(i0), int(i1)))
 
     def latest_times(self, t_start: float, t_end: float) -> np.ndarray:

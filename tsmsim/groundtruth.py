@@ -84,7 +84,7 @@ class GroundTruth:
             )
 
     @classmethod
-    def empty(cls, height: int, width: int) -> "GroundTruth":
+    def empty(cls, *, height: int, width: int) -> "GroundTruth":
         """A ground truth with no samples, for a ``height`` x ``width`` sensor."""
         return cls(
             np.empty(0), np.empty((0, height, width, 2), np.float32), np.empty((0, height, width), bool),

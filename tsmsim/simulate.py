@@ -90,7 +90,7 @@ def simulate_chunks(
     t0, t1 = _window(scene, t_start, t_end)
     renderer = PlanarRenderer(scene, supersampling)
     h, w = scene.shape
-    model = PixelModel(h, w, sensor, seed)
+    model = PixelModel(height=h, width=w, config=sensor, seed=seed)
     t = t0
     image = renderer.render(t)
     model.reset(image, t)
@@ -124,10 +124,10 @@ def simulate_chunks(
             pending.append(chunk)
             n_pending += len(chunk)
         if n_pending >= CHUNK_EVENTS:
-            yield Events.concatenate(pending, w, h)
+            yield Events.concatenate(pending, width=w, height=h)
             pending, n_pending = [], 0
     if pending:
-        yield Events.concatenate(pending, w, h)
+        yield Events.concatenate(pending, width=w, height=h)
 
 
 def default_ground_truth_times(t_start: float, t_end: float, period: float = GT_PERIOD,
@@ -167,4 +167,4 @@ def simulate(
         default_times if gt_times is None else gt_times,
         default_intervals if gt_intervals is None else gt_intervals,
     )
-    return SimulationResult(Events.concatenate(chunks, w, h), gt, np.asarray(times))
+    return SimulationResult(Events.concatenate(chunks, width=w, height=h), gt, np.asarray(times))

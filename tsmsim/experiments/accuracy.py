@@ -64,7 +64,7 @@ def simulate_window(scene_name: str, t0: float = DEFAULT_T0, tau: float = DEFAUL
     if not (0 <= t0 - tau and t0 + dt <= scene.duration):
         raise ValueError(f"window ({t0 - tau}, {t0 + dt}] s must lie inside the scene's 0..{scene.duration} s")
     chunks = list(simulate_chunks(scene, sensor, seed=seed, t_end=t0 + dt))
-    events = Events.concatenate(chunks, scene.camera.width, scene.camera.height)
+    events = Events.concatenate(chunks, width=scene.camera.width, height=scene.camera.height)
     truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt, events.latest_times(t0 - tau, t0 + dt))
     mask = valid & event_mask(events, events.shape, t0 - tau, t0 + dt)
     return Window(scene.name, events, t0, tau, dt, truth.astype(np.float64), mask)

@@ -132,7 +132,7 @@ class EventFileWriter:
         round-trip, or a scene/metadata for a ``.txt`` file.
     """
 
-    def __init__(self, path: str | os.PathLike, width: int, height: int,
+    def __init__(self, path: str | os.PathLike, *, width: int, height: int,
                  scene_toml: str | None = None, metadata: dict | None = None) -> None:
         self._format = _format_of(path)
         if getattr(self._format, "READ_ONLY", False):
@@ -308,7 +308,8 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
         raise TypeError(f"events must be an Events, got {type(events).__name__}")
     if ground_truth is not None and _format_of(path).EVENTS_ONLY:
         raise _events_only_error(Path(path), "ground truth")
-    with EventFileWriter(path, events.width, events.height, scene_toml, metadata) as writer:
+    with EventFileWriter(path, width=events.width, height=events.height, scene_toml=scene_toml,
+                         metadata=metadata) as writer:
         writer.append(events)
         if ground_truth is not None:
             writer.write_ground_truth(ground_truth)
@@ -346,12 +347,10 @@ def read_events(path: str | os.PathLike) -> Events:
     _check_range(path, "y", y, 0, height - 1)
     if p.size and not np.all((p == 1) | (p == -1)):
         raise ValueError(f"{path}: event polarity must be +1 or -1, got {p[(p != 1) & (p != -1)][0]}")
-    events = Events(x, y, t, p, width, height)
     try:
-        events.validate()
-    except ValueError as err:
+        return Events(x, y, t, p, width=width, height=height)
+    except (ValueError, TypeError) as err:
         raise ValueError(f"{path}: {err}") from None
-    return events
 
 
 def read_ground_truth(path: str | os.PathLike) -> GroundTruth | None:

@@ -172,6 +172,7 @@ class PixelModel:
 
     def __init__(
         self,
+        *,
         height: int,
         width: int,
         config: SensorConfig = SensorConfig(),
@@ -311,7 +312,7 @@ class PixelModel:
         t_prev = self._time
         n = self._run_kernel(t)
         x, y, times, polarity = _sort_by_time(*(b[:n] for b in self._buffers), t_prev, t)
-        return Events(x, y, times, polarity, self._width, self._height)
+        return Events(x, y, times, polarity, width=self._width, height=self._height)
 
     def _run_kernel(self, t: float) -> int:
         """Advance the state to ``t`` (log_next already loaded); the unsorted events are in ``self._buffers[:n]``."""
