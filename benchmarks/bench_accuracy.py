@@ -1,8 +1,8 @@
 """Accuracy of surface matching and variance on the scene catalogue (figures for the notes).
 
 Run: ``.venv/bin/python benchmarks/bench_accuracy.py [scene ...]``. Prints AEE,
-outlier percentage and angular error of a global and a dense flow per scene
-and method, with the time each estimate took.
+outlier percentages (above 0.5 and 3 px per dt) and angular error of a global
+and a dense flow per scene and method, with the time each estimate took.
 """
 
 import sys

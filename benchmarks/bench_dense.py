@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from _dense_analytic import pattern_events, pattern_frame, textured_rectangle  # noqa: E402
 
-from estimator.defaults import DEFAULT_DT, DEFAULT_TAU  # noqa: E402
+from estimator import Window  # noqa: E402
 from estimator.solvers.dense_surface_matching import DenseParams, dense_surface_matching_flow  # noqa: E402
 from estimator.solvers.dense_variance import dense_variance_flow  # noqa: E402
 
@@ -82,7 +82,8 @@ def main() -> None:
     if args.threading_layer:
         numba.config.THREADING_LAYER = args.threading_layer
 
-    dt, tau = DEFAULT_DT, DEFAULT_TAU
+    window = Window(T0)
+    dt, tau = window.dt, window.tau
     velocity = FLOW / dt
     corner = (CORNER_AT_T0[0] - velocity[0] * T0, CORNER_AT_T0[1] - velocity[1] * T0)
     pattern = textured_rectangle(corner, SIZE, SQUARE)
@@ -94,7 +95,7 @@ def main() -> None:
     params = DenseParams()
     print(f"defaults: {params}")
     threads = numba.get_num_threads()
-    surface = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, T0, tau, dt, params), args.repeats)
+    surface = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, window, params), args.repeats)
     result = surface.result
     levels = ", ".join(f"{1e3 * s:.1f}" for s in result.info["level_s"])
     print(f"dense surface matching ({threads} threads, numba threading layer {numba.threading_layer()}): "
@@ -102,7 +103,7 @@ def main() -> None:
     print(f"  AEE {_aee(result.flow, result.data_mask):.4f} px per dt over {int(result.data_mask.sum())} pixels "
           f"with data; per level (finest first) {levels} ms; iterations per warp {result.info['level_iterations']}")
     numba.set_num_threads(1)
-    single = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, T0, tau, dt, params), args.repeats)
+    single = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, window, params), args.repeats)
     numba.set_num_threads(threads)
     print(f"dense surface matching (1 thread):  {single}")
     for label, timing in ((f"{threads} threads", surface), ("1 thread", single)):
@@ -122,7 +123,7 @@ def main() -> None:
         print(f"ratio dense surface matching ({label}) / skimage TV-L1: median {timing.median / tvl1.median:.3f}, "
               f"fastest {timing.fastest / tvl1.fastest:.3f}")
 
-    variance = _Timing(lambda: dense_variance_flow(events, SHAPE, T0, tau, dt), max(1, args.repeats // 3))
+    variance = _Timing(lambda: dense_variance_flow(events, SHAPE, window), max(1, args.repeats // 3))
     vres = variance.result
     print(f"dense variance: {variance}  (first call {variance.first:.0f} ms); "
           f"AEE {_aee(vres.flow, vres.data_mask):.4f} px per dt over {int(vres.data_mask.sum())} pixels with events; "

@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from _analytic_events import translating_checkerboard  # noqa: E402
 
+from estimator import Window  # noqa: E402
 from estimator.defaults import DEFAULT_DT, DEFAULT_TAU  # noqa: E402
 from estimator.losses import make_loss  # noqa: E402
 from estimator.solvers.patch import estimate_patch_flow, loss_landscape  # noqa: E402
@@ -37,6 +38,7 @@ FLOWS = ((0.6, 0.45), (1.3, -0.7))
 """True flows in px per dt: at the first both losses are accurate, at the second the
 checkerboard's jumpy time surfaces bias surface matching and its refinement works longest."""
 T0 = 0.1
+WINDOW = Window(T0, DEFAULT_TAU, DEFAULT_DT)
 
 
 class _Timing:
@@ -59,13 +61,13 @@ class _Timing:
 def _bench_scene(flow: tuple[float, float], repeats: int) -> None:
     velocity = (flow[0] / DEFAULT_DT, flow[1] / DEFAULT_DT)
     events = translating_checkerboard(SHAPE, SQUARE, velocity, T0 - DEFAULT_TAU - DEFAULT_DT, T0 + 2 * DEFAULT_DT)
-    window = np.count_nonzero((events.t > T0 - DEFAULT_TAU) & (events.t <= T0 + DEFAULT_DT))
+    window = np.count_nonzero(WINDOW.contains(events.t))
     print(f"checkerboard ({SQUARE:g} px squares) in a {SHAPE[1]}x{SHAPE[0]} patch, tau {DEFAULT_TAU * 1e3:g} ms, "
           f"dt {DEFAULT_DT * 1e3:g} ms, {window} events in (t0 - tau, t0 + dt], true flow {flow} px per dt")
     for name in ("surface_matching", "variance"):
-        loss = make_loss(name, events, SHAPE, T0, DEFAULT_TAU, DEFAULT_DT)
+        loss = make_loss(name, events, SHAPE, WINDOW)
         grid = estimate_patch_flow(loss).grid_u
-        build = _Timing(lambda: make_loss(name, events, SHAPE, T0, DEFAULT_TAU, DEFAULT_DT), repeats)
+        build = _Timing(lambda: make_loss(name, events, SHAPE, WINDOW), repeats)
         one_call = _Timing(lambda: loss(np.array(flow)), repeats)
         search = _Timing(lambda: loss_landscape(loss, grid, grid), repeats)
         coarse = _Timing(lambda: estimate_patch_flow(loss, refine=False), repeats)

@@ -8,9 +8,15 @@ event are undefined: NaN in :attr:`TimeSurfaces.values`, False in
 
 The image of warped events moves each event of a time window along a flow
 to a reference time, ``x' = x - (t - t_ref) / dt * u`` with ``u`` in pixels
-per ``dt``, and accumulates the events there by bilinear voting, optionally
-blurred by a Gaussian. :func:`vote_kernel` and :func:`blur_kernel` are the
-single place that warps and blurs; the variance loss builds on them.
+per ``dt``, and accumulates the events there by bilinear voting, blurred by
+a Gaussian of :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA` px unless
+told otherwise. The numba kernels ``vote_kernel`` and ``blur_kernel`` are
+the single place that warps and blurs; the variance loss builds on them.
+They, ``warped_cell`` and ``event_flows`` are internal to the estimator
+(importable, not in ``__all__``): they assume validated input.
+
+Every time interval is half-open, ``(a, b]`` (see :mod:`estimator.window`),
+and every function taking more than one time takes them by keyword.
 """
 
 from __future__ import annotations
@@ -22,10 +28,11 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
+from estimator.defaults import DEFAULT_VARIANCE_SIGMA
+
 __all__ = [
-    "BLUR_TRUNCATE", "POLARITIES", "EventArrays", "TimeSurfaces", "as_event_arrays", "as_flow",
-    "blur_kernel", "event_flows", "gaussian_weights", "image_of_warped_events", "select_window", "time_surfaces",
-    "vote_kernel",
+    "BLUR_TRUNCATE", "POLARITIES", "EventArrays", "TimeSurfaces", "as_event_arrays", "as_flow", "as_shape",
+    "gaussian_weights", "image_of_warped_events", "select_window", "time_surfaces",
 ]
 
 POLARITIES = (1, -1)
@@ -100,13 +107,14 @@ class TimeSurfaces:
         return self.values.shape[1:]
 
 
-def _check_shape(shape: tuple[int, int]) -> tuple[int, int]:
+def as_shape(shape: tuple[int, int]) -> tuple[int, int]:
+    """Validate an image size ``(H, W)`` in pixels, both ``>= 1``; return it as two ints."""
     if len(shape) != 2 or int(shape[0]) <= 0 or int(shape[1]) <= 0:
         raise ValueError(f"shape must be (height, width) with positive sizes, got {shape!r}")
     return int(shape[0]), int(shape[1])
 
 
-def time_surfaces(events: Any, shape: tuple[int, int], t_ref: float, tau: float) -> TimeSurfaces:
+def time_surfaces(events: Any, shape: tuple[int, int], *, t_ref: float, tau: float) -> TimeSurfaces:
     """Latest-timestamp surfaces of both polarities.
 
     Parameters
@@ -116,7 +124,7 @@ def time_surfaces(events: Any, shape: tuple[int, int], t_ref: float, tau: float)
     shape : (H, W)
         Sensor size; events outside it are ignored.
     t_ref : float
-        Reference time in seconds.
+        Reference time in seconds (keyword only, like ``tau``).
     tau : float
         Window in seconds, ``> 0``: events with ``t_ref - tau < t <= t_ref`` count.
 
@@ -124,12 +132,18 @@ def time_surfaces(events: Any, shape: tuple[int, int], t_ref: float, tau: float)
     -------
     TimeSurfaces
         ``values[c, y, x]`` is the latest such event time minus ``t_ref``.
+
+    Notes
+    -----
+    For a :class:`~estimator.window.Window` ``w`` the method's surface is
+    ``time_surfaces(events, shape, t_ref=w.t0, tau=w.tau)`` and the shifted
+    one ``time_surfaces(events, shape, t_ref=w.end, tau=w.tau)``.
     """
     if not (np.isfinite(tau) and tau > 0):
         raise ValueError(f"tau must be a positive number of seconds, got {tau!r}")
     if not np.isfinite(t_ref):
         raise ValueError(f"t_ref must be a finite time in seconds, got {t_ref!r}")
-    h, w = _check_shape(shape)
+    h, w = as_shape(shape)
     ev = as_event_arrays(events)
     values = np.full((2, h, w), np.nan)
     _latest_kernel(ev.x, ev.y, ev.t, ev.p, float(t_ref), float(tau), values)
@@ -173,7 +187,7 @@ def as_flow(flow: Any, shape: tuple[int, int]) -> np.ndarray:
     if arr.shape == (2,):
         finite = math.isfinite(arr[0]) and math.isfinite(arr[1])  # faster than numpy on two numbers
     else:
-        h, w = _check_shape(shape)
+        h, w = as_shape(shape)
         if arr.shape != (h, w, 2):
             raise ValueError(f"flow must have shape (2,) or {(h, w, 2)} (px per dt, [..., 0] = x), got {arr.shape}")
         finite = bool(np.all(np.isfinite(arr)))
@@ -182,9 +196,26 @@ def as_flow(flow: Any, shape: tuple[int, int]) -> np.ndarray:
     return arr
 
 
-def select_window(events: Any, shape: tuple[int, int], t_start: float, t_end: float) -> EventArrays:
-    """Events with ``t_start < t <= t_end`` inside a ``shape`` (H, W) image, in their input order."""
-    h, w = _check_shape(shape)
+def select_window(events: Any, shape: tuple[int, int], *, t_start: float, t_end: float) -> EventArrays:
+    """Events of ``(t_start, t_end]`` inside an image, in their input order.
+
+    Parameters
+    ----------
+    events : object with ``x, y, t, p`` or tuple
+        Events in any order; see :func:`as_event_arrays`.
+    shape : (H, W)
+        Image size; events outside it are left out.
+    t_start, t_end : float
+        Window in seconds, finite, ``t_start <= t_end``: events with
+        ``t_start < t <= t_end`` are kept (for a :class:`~estimator.window.Window`
+        ``w``, ``t_start=w.start, t_end=w.end``).
+
+    Returns
+    -------
+    EventArrays
+        Contiguous copies of the kept events.
+    """
+    h, w = as_shape(shape)
     if not (np.isfinite(t_start) and np.isfinite(t_end) and t_start <= t_end):
         raise ValueError(f"need finite t_start <= t_end in seconds, got t_start={t_start!r}, t_end={t_end!r}")
     ev = as_event_arrays(events)
@@ -209,8 +240,8 @@ def gaussian_weights(sigma: float) -> np.ndarray:
 
 
 def image_of_warped_events(
-    events: Any, shape: tuple[int, int], t_ref: float, dt: float, flow: Any,
-    t_start: float, t_end: float, sigma: float = 0.0,
+    events: Any, shape: tuple[int, int], flow: Any, *,
+    t_ref: float, dt: float, t_start: float, t_end: float, sigma: float = DEFAULT_VARIANCE_SIGMA,
 ) -> np.ndarray:
     """Image of the events of ``(t_start, t_end]`` warped to ``t_ref`` along ``flow``.
 
@@ -225,31 +256,33 @@ def image_of_warped_events(
         Events in any order; see :func:`as_event_arrays`. Polarity is ignored.
     shape : (H, W)
         Image size; events outside it are ignored.
-    t_ref : float
-        Time the events are warped to, seconds.
-    dt : float
-        Time unit of the flow, seconds, ``> 0``.
     flow : (2,) or (H, W, 2) array_like
         Flow in px per ``dt``: one for all events, or a field looked up at each
         event's own pixel ``[y, x]``.
+    t_ref : float
+        Time the events are warped to, seconds (keyword only, like all times).
+    dt : float
+        Time unit of the flow, seconds, ``> 0``.
     t_start, t_end : float
         Window in seconds: events with ``t_start < t <= t_end`` count.
     sigma : float
-        Gaussian blur in pixels, ``>= 0``; 0 means none.
+        Gaussian blur in pixels, ``>= 0``; 0 means none. Default
+        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`, that of every
+        variance in the estimator.
 
     Returns
     -------
     (H, W) float64
         Vote counts (each event carries total weight 1).
     """
-    h, w = _check_shape(shape)
+    h, w = as_shape(shape)
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     if not np.isfinite(t_ref):
         raise ValueError(f"t_ref must be a finite time in seconds, got {t_ref!r}")
     taps = gaussian_weights(sigma)
     u = as_flow(flow, (h, w))
-    ev = select_window(events, (h, w), t_start, t_end)
+    ev = select_window(events, (h, w), t_start=t_start, t_end=t_end)
     flow_x, flow_y = event_flows(u, ev)
     image = np.zeros((h, w))
     vote_kernel(ev.x, ev.y, ev.t, float(t_ref), float(dt), flow_x, flow_y, image)

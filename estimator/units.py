@@ -46,7 +46,7 @@ def from_velocity(velocity_px_per_s: Any, dt: float) -> np.ndarray:
     return np.asarray(velocity_px_per_s, dtype=np.float64) * _positive_seconds("dt", dt)
 
 
-def to_displacement(flow_px_per_dt: Any, dt: float, interval: float) -> np.ndarray:
+def to_displacement(flow_px_per_dt: Any, *, dt: float, interval: float) -> np.ndarray:
     """Flow in px per ``dt`` -> displacement in px over ``interval`` seconds.
 
     Parameters
@@ -54,7 +54,7 @@ def to_displacement(flow_px_per_dt: Any, dt: float, interval: float) -> np.ndarr
     flow_px_per_dt : array_like, (..., 2)
         Flow in pixels per ``dt``.
     dt : float
-        The shift in seconds, ``> 0``.
+        The shift in seconds, ``> 0`` (keyword only, like ``interval``).
     interval : float
         Duration in seconds, finite; negative gives the displacement back in time.
 

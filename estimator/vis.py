@@ -6,10 +6,14 @@ direction (on a 55-colour wheel red - yellow - green - cyan - blue - magenta),
 the saturation the magnitude relative to ``max_magnitude`` (white is zero
 flow), and flows longer than ``max_magnitude`` are drawn darker. Image
 coordinates: x to the right, y down, so a flow with ``v > 0`` points down.
-Masked pixels and pixels whose flow is not finite are black.
+Pixels without data (outside the mask, or whose flow is not finite) are the
+neutral grey :data:`NO_DATA_COLOR`, a colour the wheel never produces, so
+that a flow a dense solver filled in from its neighbours is not mistaken
+for a measured one. :func:`flow_image_with_legend` puts the colour wheel and
+a note of both conventions beside the picture.
 
 Matplotlib is imported only by :func:`quiver_plot`, with the Agg backend
-(no display needed).
+(no display needed), and OpenCV only by :func:`flow_image_with_legend`.
 """
 
 from __future__ import annotations
@@ -18,13 +22,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLOR_WHEEL", "color_wheel_legend", "flow_to_color", "quiver_plot"]
+__all__ = [
+    "COLOR_WHEEL", "LEGEND_NO_DATA_NOTE", "NO_DATA_COLOR", "color_wheel_legend", "flow_image_with_legend",
+    "flow_to_color", "quiver_plot",
+]
 
 _WHEEL_SEGMENTS = (15, 6, 4, 11, 13, 6)
 """Colours per segment of the wheel: red-yellow, yellow-green, green-cyan, cyan-blue, blue-magenta, magenta-red."""
 
 SATURATED_DARKENING = 0.75
 """Flows longer than ``max_magnitude`` keep their hue at this brightness."""
+
+NO_DATA_COLOR = (128, 128, 128)
+"""RGB of pixels without data: neutral grey (every wheel colour has unequal channels, white aside)."""
 
 
 def _ramp(n: int) -> np.ndarray:
@@ -66,6 +76,24 @@ def _check_flow(flow: Any) -> np.ndarray:
     return flow
 
 
+def _with_data(flow: np.ndarray, mask: Any) -> np.ndarray:
+    """(H, W) bool: pixels in ``mask`` (all if None) whose flow is finite."""
+    valid = np.isfinite(flow).all(axis=2)
+    if mask is None:
+        return valid
+    mask = np.asarray(mask)
+    if mask.shape != flow.shape[:2] or mask.dtype != bool:
+        raise ValueError(f"mask must be a boolean array of shape {flow.shape[:2]}, got {mask.dtype} {mask.shape}")
+    return valid & mask
+
+
+def _largest_magnitude(flow: np.ndarray, valid: np.ndarray) -> float:
+    """The largest magnitude among the ``valid`` pixels; 1.0 if there is none or it is 0."""
+    magnitude = np.hypot(flow[..., 0][valid], flow[..., 1][valid])
+    largest = float(magnitude.max()) if magnitude.size else 0.0
+    return largest if largest > 0 else 1.0
+
+
 def flow_to_color(flow: Any, max_magnitude: float | None = None, mask: Any = None) -> np.ndarray:
     """Colour-code a flow field.
 
@@ -74,32 +102,26 @@ def flow_to_color(flow: Any, max_magnitude: float | None = None, mask: Any = Non
     flow : (H, W, 2) array_like
         Flow in any unit, ``[..., 0]`` along x (right), ``[..., 1]`` along y (down).
     max_magnitude : float, optional
-        Magnitude drawn fully saturated, ``> 0``; default the largest finite
-        magnitude in ``flow`` (1 if all are zero).
+        Magnitude drawn fully saturated, ``> 0``, in the flow's unit; default
+        the largest finite magnitude among the pixels with data (1 if all are zero).
     mask : (H, W) bool, optional
-        Pixels to draw; the others are black.
+        Pixels with data (e.g. ``FlowEstimate.data_mask``); the others are
+        drawn in :data:`NO_DATA_COLOR`, as are pixels whose flow is not finite.
 
     Returns
     -------
     (H, W, 3) uint8
-        RGB image; zero flow is white.
+        RGB image; zero flow is white, no data is grey.
     """
     flow = _check_flow(flow)
-    valid = np.isfinite(flow).all(axis=2)
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.shape != flow.shape[:2] or mask.dtype != bool:
-            raise ValueError(f"mask must be a boolean array of shape {flow.shape[:2]}, got {mask.dtype} {mask.shape}")
-        valid &= mask
-    u = np.where(valid, flow[..., 0], 0.0)
-    v = np.where(valid, flow[..., 1], 0.0)
-    magnitude = np.hypot(u, v)
+    valid = _with_data(flow, mask)
     if max_magnitude is None:
-        largest = float(magnitude.max()) if magnitude.size else 0.0
-        max_magnitude = largest if largest > 0 else 1.0
+        max_magnitude = _largest_magnitude(flow, valid)
     if not (np.isfinite(max_magnitude) and max_magnitude > 0):
         raise ValueError(f"max_magnitude must be a finite number > 0, got {max_magnitude!r}")
-    radius = magnitude / max_magnitude
+    u = np.where(valid, flow[..., 0], 0.0)
+    v = np.where(valid, flow[..., 1], 0.0)
+    radius = np.hypot(u, v) / max_magnitude
     n_colors = COLOR_WHEEL.shape[0]
     angle = np.arctan2(-v, -u) / np.pi  # in [-1, 1]
     position = (angle + 1) / 2 * (n_colors - 1)
@@ -110,7 +132,7 @@ def flow_to_color(flow: Any, max_magnitude: float | None = None, mask: Any = Non
     inside = (radius <= 1)[..., None]
     color = np.where(inside, 1 - radius[..., None] * (1 - color), color * SATURATED_DARKENING)
     image = np.floor(255 * color).astype(np.uint8)
-    image[~valid] = 0
+    image[~valid] = NO_DATA_COLOR
     return image
 
 
@@ -129,6 +151,74 @@ def color_wheel_legend(size: int) -> np.ndarray:
     inside = np.hypot(flow[..., 0], flow[..., 1]) <= 1
     image = flow_to_color(flow, max_magnitude=1.0)
     image[~inside] = 255
+    return image
+
+
+LEGEND_NO_DATA_NOTE = "grey: no data"
+"""The legend's note on :data:`NO_DATA_COLOR`, drawn beside a swatch of it."""
+
+_LEGEND_FONT_SCALE = 0.4
+_LEGEND_MARGIN = 4
+"""Pixels around the wheel, around the text and between its lines."""
+
+_LEGEND_MIN_WHEEL = 32
+"""The legend's wheel is at least this many pixels across, however small the flow image."""
+
+
+def flow_image_with_legend(
+    flow: Any, mask: Any = None, *, max_magnitude: float | None = None, unit: str = "px/dt",
+) -> np.ndarray:
+    """The flow's colours with a legend beside them: the colour wheel, its scale and "grey: no data".
+
+    Parameters
+    ----------
+    flow : (H, W, 2) array_like
+        Flow, ``[..., 0]`` along x (right), ``[..., 1]`` along y (down).
+    mask : (H, W) bool, optional
+        Pixels with data (e.g. ``FlowEstimate.data_mask``); the others are
+        grey (see :func:`flow_to_color`).
+    max_magnitude : float, optional
+        Magnitude at the wheel's rim, ``> 0``; default the largest among the pixels with data.
+    unit : str
+        Unit of the flow, written after the rim's magnitude (default px per
+        dt, the estimator's).
+
+    Returns
+    -------
+    (H', W + L, 3) uint8
+        RGB. Left: :func:`flow_to_color` of ``flow`` (``H' = H`` unless the
+        legend needs more rows, which are then white). Right: a white panel
+        ``L = max(H // 3, text width)`` px wide with :func:`color_wheel_legend`
+        (at least 32 px across),
+        the line ``"rim: <max_magnitude> <unit>"`` and a grey swatch followed
+        by :data:`LEGEND_NO_DATA_NOTE`.
+    """
+    import cv2
+
+    flow = _check_flow(flow)
+    valid = _with_data(flow, mask)
+    if max_magnitude is None:
+        max_magnitude = _largest_magnitude(flow, valid)
+    colours = flow_to_color(flow, max_magnitude, valid)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    lines = [f"rim: {max_magnitude:.3g} {unit}", LEGEND_NO_DATA_NOTE]
+    sizes = [cv2.getTextSize(text, font, _LEGEND_FONT_SCALE, 1) for text in lines]
+    m = _LEGEND_MARGIN
+    line_height = max(height + baseline for (_, height), baseline in sizes) + m
+    swatch = line_height - m
+    width = max(colours.shape[0] // 3, max(w for (w, _), _ in sizes) + swatch + 3 * m)
+    h, w = colours.shape[:2]
+    wheel = max(_LEGEND_MIN_WHEEL, min(width, h - len(lines) * line_height) - 2 * m)
+    image = np.full((max(h, wheel + 2 * m + len(lines) * line_height), w + width, 3), 255, np.uint8)
+    image[:h, :w] = colours
+    image[m:m + wheel, w + m:w + m + wheel] = color_wheel_legend(wheel)
+    for k, (text, ((_, text_height), descent)) in enumerate(zip(lines, sizes)):
+        top = wheel + 2 * m + k * line_height
+        x = w + m
+        if text == LEGEND_NO_DATA_NOTE:
+            image[top:top + swatch, x:x + swatch] = NO_DATA_COLOR
+            x += swatch + m
+        cv2.putText(image, text, (x, top + text_height), font, _LEGEND_FONT_SCALE, (0, 0, 0), 1, cv2.LINE_AA)
     return image
 
 

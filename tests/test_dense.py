@@ -17,6 +17,7 @@ from estimator.solvers.dense_surface_matching import (
     dense_surface_matching_flow,
     prox_two_abs_linear,
 )
+from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, dense_params
 from estimator.solvers.dense_variance import DenseVarianceParams, dense_variance_flow
 from estimator.solvers.tv import (
     PARALLEL_MIN_PIXELS,
@@ -30,10 +31,12 @@ from estimator.solvers.tv import (
     tv_norm,
     upsample_flow,
 )
+from estimator.window import Window
 
 DT = 0.005
 TAU = 0.050
 T0 = 0.100
+WINDOW = Window(T0, TAU, DT)
 TRUE_FLOW = np.array([2.0, -1.0])  # px per dt
 VELOCITY = TRUE_FLOW / DT  # px/s
 AEE_BOUND = 0.1  # px per dt, over the pixels with data
@@ -258,7 +261,7 @@ def test_single_active_term_gives_the_tvl1_threshold():
 
 def test_surface_matching_recovers_translating_checkerboard(checkerboard):
     shape, events = checkerboard
-    result = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+    result = dense_surface_matching_flow(events, shape, WINDOW)
     assert result.flow.shape == shape + (2,) and result.flow.dtype == np.float64
     assert result.data_mask.mean() > 0.8  # most pixels have data: the bound below is not vacuous
     assert _aee(result.flow, result.data_mask) <= AEE_BOUND
@@ -266,7 +269,7 @@ def test_surface_matching_recovers_translating_checkerboard(checkerboard):
 
 def test_surface_matching_recovers_translating_rectangle(rectangle):
     shape, events = rectangle
-    result = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+    result = dense_surface_matching_flow(events, shape, WINDOW)
     assert result.data_mask.sum() > 500
     assert _aee(result.flow, result.data_mask) <= AEE_BOUND
 
@@ -280,7 +283,7 @@ def test_surface_matching_separates_two_motions():
         corner = (left_at_t0 - flow[0] / DT * T0, 20 - flow[1] / DT * T0)
         chunks.append(pattern_events(textured_rectangle(corner, (48, 56), 8), shape, flow / DT, T0 - TAU - DT, T0 + DT))
     events = EventArrays(*(np.concatenate(parts) for parts in zip(*chunks)))
-    result = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+    result = dense_surface_matching_flow(events, shape, WINDOW)
     truth = np.empty(shape + (2,))
     truth[:, :64], truth[:, 64:] = flows
     mask = result.data_mask
@@ -292,7 +295,7 @@ def test_surface_matching_separates_two_motions():
 
 def test_surface_matching_data_mask_needs_both_surfaces(checkerboard):
     shape, events = checkerboard
-    result = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+    result = dense_surface_matching_flow(events, shape, WINDOW)
     # x + u leaves the sensor in the last two columns and the first row: no data there
     assert not result.data_mask[:, -2:].any()
     assert not result.data_mask[0, :].any()
@@ -305,9 +308,9 @@ def test_surface_matching_is_deterministic_across_thread_counts():
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        single = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+        single = dense_surface_matching_flow(events, shape, WINDOW)
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        parallel = dense_surface_matching_flow(events, shape, T0, TAU, DT)
+        parallel = dense_surface_matching_flow(events, shape, WINDOW)
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(single.flow, parallel.flow)
@@ -327,7 +330,7 @@ def _one_event():
     "solve", [dense_surface_matching_flow, dense_variance_flow], ids=["surface-matching", "variance"],
 )
 def test_empty_and_single_event_windows_give_zero_flow(make_events, solve):
-    result = solve(make_events(), (20, 24), T0, TAU, DT)
+    result = solve(make_events(), (20, 24), WINDOW)
     assert result.flow.shape == (20, 24, 2)
     np.testing.assert_array_equal(result.flow, 0.0)
     assert result.data_mask.shape == (20, 24)
@@ -336,13 +339,36 @@ def test_empty_and_single_event_windows_give_zero_flow(make_events, solve):
 @pytest.mark.parametrize(
     "solve", [dense_surface_matching_flow, dense_variance_flow], ids=["surface-matching", "variance"],
 )
+@pytest.mark.parametrize("window", [(T0, TAU, DT), T0, None], ids=["tuple", "float", "none"])
+def test_solvers_take_a_window_object(solve, window):
+    with pytest.raises(TypeError, match="Window"):
+        solve(_no_events(), (8, 8), window)
+
+
 @pytest.mark.parametrize(
-    ("tau", "dt", "message"),
-    [(0.0, DT, "tau"), (-TAU, DT, "tau"), (TAU, 0.0, "dt"), (TAU, -DT, "dt"), (TAU, TAU, "dt"), (TAU, 2 * TAU, "dt")],
+    "solve", [dense_surface_matching_flow, dense_variance_flow], ids=["surface-matching", "variance"],
 )
-def test_bad_windows_are_rejected(solve, tau, dt, message):
-    with pytest.raises(ValueError, match=message):
-        solve(_no_events(), (8, 8), T0, tau, dt)
+def test_solvers_use_the_events_of_the_half_open_window(solve):
+    # Events at or before t0 - tau, or after t0 + dt, change nothing.
+    shape = (32, 32)
+    events = checkerboard_events(shape, VELOCITY, T0 - TAU - DT, T0 + 3 * DT, square=8)
+    keep = WINDOW.contains(events.t)
+    assert (events.t <= WINDOW.start).any() and (events.t > WINDOW.end).any()
+    inside = EventArrays(*(a[keep] for a in events))
+    both = solve(events, shape, WINDOW)
+    only = solve(inside, shape, WINDOW)
+    np.testing.assert_array_equal(both.flow, only.flow)
+    np.testing.assert_array_equal(both.data_mask, only.data_mask)
+
+
+def test_dense_params_build_each_solvers_parameters_and_name_unknown_options():
+    assert set(DENSE_PARAMS) == set(DENSE_METHODS)
+    assert dense_params("surface_matching", lambda_tv=2.0) == DenseParams(lambda_tv=2.0)
+    assert dense_params("variance", sigma=0.5) == DenseVarianceParams(sigma=0.5)
+    with pytest.raises(TypeError, match=r"'sigma'.*lambda_tv"):
+        dense_params("surface_matching", sigma=0.5)
+    with pytest.raises(ValueError, match="'tvl1'"):
+        dense_params("tvl1")
 
 
 @pytest.mark.parametrize(
@@ -375,20 +401,20 @@ def test_prox_rejects_mismatched_shapes():
 
 def test_variance_recovers_translating_checkerboard(checkerboard):
     shape, events = checkerboard
-    result = dense_variance_flow(events, shape, T0, TAU, DT)
+    result = dense_variance_flow(events, shape, WINDOW)
     assert result.data_mask.mean() > 0.9
     assert _aee(result.flow, result.data_mask) <= AEE_BOUND
 
 
 def test_variance_recovers_translating_rectangle(rectangle):
     shape, events = rectangle
-    result = dense_variance_flow(events, shape, T0, TAU, DT)
+    result = dense_variance_flow(events, shape, WINDOW)
     assert _aee(result.flow, result.data_mask) <= AEE_BOUND
 
 
 def test_variance_solver_never_loses_contrast_from_its_start(rectangle):
     # Backtracking forward-backward never increases E = -Var/Var0 + TV, and TV(0) = 0.
     shape, events = rectangle
-    result = dense_variance_flow(events, shape, T0, TAU, DT, DenseVarianceParams(initial="zero", n_steps=5))
+    result = dense_variance_flow(events, shape, WINDOW, DenseVarianceParams(initial="zero", n_steps=5))
     assert sum(level["steps"] for level in result.info["levels"]) > 0
-    assert flow_warp_loss(events, shape, T0, DT, result.flow, T0 - TAU, T0 + DT) >= 1.0
+    assert flow_warp_loss(events, shape, WINDOW, result.flow) >= 1.0

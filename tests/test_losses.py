@@ -9,13 +9,15 @@ from hypothesis import strategies as st
 
 from _analytic_events import translating_rectangle
 from estimator.losses import (
-    LOSSES, RHOS, available_losses, available_rhos, get_rho, make_loss, register_loss,
+    LOSSES, RHOS, available_losses, available_rhos, get_rho, loss_options, make_loss, register_loss,
     surface_matching_loss, variance_loss,
 )
 from estimator.representation import EventArrays, time_surfaces
+from estimator.window import Window
 
 SHAPE = (7, 8)
 T0, TAU, DT = 0.1, 0.02, 0.004
+WINDOW = Window(T0, TAU, DT)
 STEP = 1e-6
 """Central-difference step in px per dt."""
 
@@ -90,7 +92,7 @@ def _assert_gradient_exact(loss, flow):
 @given(events=windows(), data=st.data())
 def test_gradient_of_single_flow_matches_central_differences(name, options, events, data):
     flow = _offsets_away_from_kinks(data.draw, 2)
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    loss = make_loss(name, events, SHAPE, WINDOW, **options)
     if name == "variance":
         for sign in (-1, 1):
             assume(_warped_fraction_distance(events, flow + sign * STEP, T0, DT) > 1e-4)
@@ -101,7 +103,7 @@ def test_gradient_of_single_flow_matches_central_differences(name, options, even
 @given(events=windows(shape=(5, 6)), data=st.data())
 def test_gradient_of_per_pixel_flow_matches_central_differences(name, options, events, data):
     flow = _offsets_away_from_kinks(data.draw, 5 * 6 * 2).reshape(5, 6, 2) * 0.5
-    loss = make_loss(name, events, (5, 6), T0, TAU, DT, **options)
+    loss = make_loss(name, events, (5, 6), WINDOW, **options)
     if name == "variance":
         assume(_warped_fraction_distance(events, flow, T0, DT) > 1e-4)
     else:
@@ -113,7 +115,7 @@ def test_gradient_of_per_pixel_flow_matches_central_differences(name, options, e
 @pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
 @given(events=windows(), flow=st.tuples(st.floats(-3, 3), st.floats(-3, 3)))
 def test_per_pixel_gradient_sums_to_the_single_flow_gradient(name, options, events, flow):
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    loss = make_loss(name, events, SHAPE, WINDOW, **options)
     single_value, single_grad = loss(np.array(flow))
     field_value, field_grad = loss(np.broadcast_to(np.array(flow), SHAPE + (2,)))
     assert field_value == pytest.approx(single_value, rel=1e-12, abs=1e-15)
@@ -143,8 +145,8 @@ def _reference_surface_matching(surface, shifted, flow, rho):
 @pytest.mark.parametrize("rho", sorted(RHOS))
 @given(events=windows(), flow=st.tuples(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5)))
 def test_surface_matching_follows_the_documented_term_rule(rho, events, flow):
-    surface = time_surfaces(events, SHAPE, T0, TAU)
-    shifted = time_surfaces(events, SHAPE, T0 + DT, TAU)
+    surface = time_surfaces(events, SHAPE, t_ref=T0, tau=TAU)
+    shifted = time_surfaces(events, SHAPE, t_ref=T0 + DT, tau=TAU)
     expected, terms = _reference_surface_matching(surface, shifted, np.array(flow), rho)
     value, _ = surface_matching_loss(surface, shifted, np.array(flow), rho=rho)
     assert value == pytest.approx(expected, rel=1e-12, abs=1e-15)
@@ -159,7 +161,7 @@ def test_surface_matching_follows_the_documented_term_rule(rho, events, flow):
     grid_v=st.lists(st.floats(-3, 3), min_size=1, max_size=4),
 )
 def test_batched_grid_equals_one_call_per_flow(name, options, events, grid_u, grid_v):
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    loss = make_loss(name, events, SHAPE, WINDOW, **options)
     batched = loss.evaluate_grid(np.array(grid_u), np.array(grid_v))
     one_by_one = np.array([[loss(np.array([u, v]))[0] for u in grid_u] for v in grid_v])
     np.testing.assert_allclose(batched, one_by_one, rtol=1e-10, atol=1e-13)
@@ -171,7 +173,7 @@ def test_flows_far_beyond_the_image_give_finite_losses(name, options, far):
     events = EventArrays(
         np.arange(40) % 8, np.arange(40) % 7, np.linspace(T0 - TAU, T0 + DT, 40), np.ones(40, np.int8),
     )
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    loss = make_loss(name, events, SHAPE, WINDOW, **options)
     for flow in (np.array([far, 0.5]), np.array([0.5, far]), np.full(SHAPE + (2,), far)):
         value, grad = loss(flow)
         assert np.isfinite(value) and np.all(np.isfinite(grad))
@@ -201,8 +203,8 @@ def _exact_rectangle_events():
 
 def test_shifted_surface_at_x_plus_u_equals_surface_at_x_for_integer_flow():
     events = _exact_rectangle_events()
-    surface = time_surfaces(events, EXACT_SHAPE, EXACT_T0, EXACT_TAU).values
-    shifted = time_surfaces(events, EXACT_SHAPE, EXACT_T0 + EXACT_DT, EXACT_TAU).values
+    surface = time_surfaces(events, EXACT_SHAPE, t_ref=EXACT_T0, tau=EXACT_TAU).values
+    shifted = time_surfaces(events, EXACT_SHAPE, t_ref=EXACT_T0 + EXACT_DT, tau=EXACT_TAU).values
     u, v = EXACT_FLOW
     h, w = EXACT_SHAPE
     here = surface[:, max(0, -v):h - max(0, v), max(0, -u):w - max(0, u)]
@@ -216,7 +218,7 @@ def test_shifted_surface_at_x_plus_u_equals_surface_at_x_for_integer_flow():
 
 @pytest.mark.parametrize("rho", sorted(RHOS))
 def test_surface_matching_loss_is_zero_at_true_integer_flow_and_positive_at_others(rho):
-    loss = make_loss("surface_matching", _exact_rectangle_events(), EXACT_SHAPE, EXACT_T0, EXACT_TAU, EXACT_DT, rho=rho)
+    loss = make_loss("surface_matching", _exact_rectangle_events(), EXACT_SHAPE, Window(EXACT_T0, EXACT_TAU, EXACT_DT), rho=rho)
     offsets = np.arange(-3, 4)
     values = {(int(du), int(dv)): loss(np.array(EXACT_FLOW) + [du, dv])[0] for du in offsets for dv in offsets}
     assert values.pop((0, 0)) == 0.0
@@ -232,7 +234,7 @@ def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
     # A rectangle that stays inside the image over the whole window (no votes lost at the border).
     velocity = (flow[0] / DT, flow[1] / DT)
     events = translating_rectangle((48, 48), (19.0, 19.0, 29.0, 29.0), velocity, 0.0, T0 + 2 * DT, t_corners=T0)
-    loss = make_loss("variance", events, (48, 48), T0, 0.04, DT, sigma=sigma)
+    loss = make_loss("variance", events, (48, 48), Window(T0, 0.04, DT), sigma=sigma)
     at_truth = loss(np.array(flow))[0]
     for offset in [(0.1, 0), (-0.1, 0), (0, 0.1), (0, -0.1), (0.3, 0.3), (-0.5, 0.2), (1, -1)]:
         assert loss(np.array(flow) + offset)[0] > at_truth
@@ -245,7 +247,7 @@ def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
 @pytest.mark.parametrize("n_events", [0, 1])
 def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, options, n_events):
     events = EventArrays(np.full(n_events, 3), np.full(n_events, 2), np.full(n_events, T0 - DT), np.ones(n_events, np.int8))
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT, **options)
+    loss = make_loss(name, events, SHAPE, WINDOW, **options)
     for flow in (np.array([0.3, -1.2]), np.full(SHAPE + (2,), 0.7)):
         value, grad = loss(flow)
         assert value == 0.0
@@ -255,8 +257,9 @@ def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, opti
 
 def test_variance_loss_function_matches_the_registry_entry():
     events = translating_rectangle((20, 20), (5.0, 5.0, 12.0, 12.0), (200.0, 100.0), 0.0, T0 + DT, t_corners=T0)
-    direct = variance_loss(events, (20, 20), T0, DT, np.array([0.8, 0.4]), T0 - TAU, T0 + DT, sigma=1.0)
-    registered = make_loss("variance", events, (20, 20), T0, TAU, DT, sigma=1.0)(np.array([0.8, 0.4]))
+    times = dict(t_ref=T0, dt=DT, t_start=WINDOW.start, t_end=WINDOW.end)
+    direct = variance_loss(events, (20, 20), np.array([0.8, 0.4]), **times, sigma=1.0)
+    registered = make_loss("variance", events, (20, 20), WINDOW, sigma=1.0)(np.array([0.8, 0.4]))
     assert direct[0] == registered[0]
     np.testing.assert_array_equal(direct[1], registered[1])
 
@@ -287,45 +290,72 @@ def test_l1_penalty_is_absolute_value_beyond_its_smoothing_band():
 
 
 @pytest.mark.parametrize(
-    ("changes", "named"),
+    ("changes", "error", "named"),
     [
-        ({"tau": 0.0}, "tau"), ({"tau": -0.01}, "tau"), ({"dt": 0.0}, "dt"), ({"dt": -0.001}, "dt"),
-        ({"dt": 0.02}, "dt=0.02"), ({"dt": 0.03}, "dt=0.03"), ({"shape": (0, 5)}, r"\(0, 5\)"),
-        ({"name": "contrast"}, "'contrast'"), ({"t0": np.nan}, "t0"),
+        ({"shape": (0, 5)}, ValueError, r"\(0, 5\)"), ({"name": "contrast"}, ValueError, "'contrast'"),
+        ({"window": (T0, TAU, DT)}, TypeError, r"Window.*tuple"), ({"window": T0}, TypeError, "Window.*float"),
     ],
 )
-def test_make_loss_rejects_bad_input_naming_the_value(changes, named):
-    arguments = {"name": "surface_matching", "shape": SHAPE, "t0": T0, "tau": TAU, "dt": DT} | changes
+def test_make_loss_rejects_bad_input_naming_the_value(changes, error, named):
+    arguments = {"name": "surface_matching", "shape": SHAPE, "window": WINDOW} | changes
     events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
-    with pytest.raises(ValueError, match=named):
+    with pytest.raises(error, match=named):
         make_loss(arguments.pop("name"), events, **arguments)
+
+
+def test_make_loss_takes_one_window_not_three_times():
+    events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
+    with pytest.raises(TypeError):
+        make_loss("surface_matching", events, SHAPE, T0, TAU, DT)
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_losses_see_the_events_of_the_half_open_window(name):
+    # The window is (t0 - tau, t0 + dt]: an event at t0 - tau (or before) changes no loss,
+    # one at t0 + dt does (it is in the shifted surface and in the warped events).
+    rng = np.random.default_rng(5)
+    n = 6 * SHAPE[0] * SHAPE[1]
+    base = EventArrays(rng.integers(0, SHAPE[1], n), rng.integers(0, SHAPE[0], n),
+                       rng.uniform(WINDOW.start, WINDOW.t0, n), np.ones(n, np.int8))
+    flow = np.array([0.6, 0.3])
+
+    def loss_with(extra_t):
+        extra = EventArrays(np.array([3]), np.array([3]), np.array([extra_t]), np.ones(1, np.int8))
+        events = EventArrays(*(np.concatenate(pair) for pair in zip(base, extra)))
+        return make_loss(name, events, SHAPE, WINDOW)(flow)[0]
+
+    without = make_loss(name, base, SHAPE, WINDOW)(flow)[0]
+    assert loss_with(WINDOW.start) == without
+    assert loss_with(WINDOW.start - 1e-3) == without
+    assert loss_with(WINDOW.end + 1e-9) == without
+    assert loss_with(WINDOW.end) != without
 
 
 def test_unknown_loss_error_lists_the_known_names():
     with pytest.raises(ValueError, match="surface_matching.*variance"):
-        make_loss("nope", EventArrays(*(np.zeros(0),) * 4), SHAPE, T0, TAU, DT)
+        make_loss("nope", EventArrays(*(np.zeros(0),) * 4), SHAPE, WINDOW)
 
 
 def test_unknown_option_and_unknown_rho_are_named():
     events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
     with pytest.raises(TypeError, match="'sigma'"):
-        make_loss("surface_matching", events, SHAPE, T0, TAU, DT, sigma=1.0)
+        make_loss("surface_matching", events, SHAPE, WINDOW, sigma=1.0)
     with pytest.raises(ValueError, match="'huber'"):
-        make_loss("surface_matching", events, SHAPE, T0, TAU, DT, rho="huber")
+        make_loss("surface_matching", events, SHAPE, WINDOW, rho="huber")
 
 
 @pytest.mark.parametrize("name", sorted(LOSSES))
 @pytest.mark.parametrize("shape", [(3,), (2, 2), (SHAPE[0], SHAPE[1] + 1, 2), (SHAPE[0], SHAPE[1], 3)])
 def test_wrong_flow_shape_is_named(name, shape):
     events = EventArrays(np.array([1]), np.array([1]), np.array([T0]), np.ones(1, np.int8))
-    loss = make_loss(name, events, SHAPE, T0, TAU, DT)
+    loss = make_loss(name, events, SHAPE, WINDOW)
     with pytest.raises(ValueError, match=str(shape).replace("(", r"\(").replace(")", r"\)")):
         loss(np.zeros(shape))
 
 
 def test_register_loss_adds_a_builder_and_refuses_a_taken_name():
     @register_loss("test_constant")
-    def _constant(events, shape, t0, tau, dt, level=1.0):
+    def _constant(events, shape, window, level=1.0):
         class Constant:
             name = "test_constant"
 
@@ -336,7 +366,8 @@ def test_register_loss_adds_a_builder_and_refuses_a_taken_name():
 
     try:
         assert "test_constant" in available_losses()
-        loss = make_loss("test_constant", EventArrays(*(np.zeros(0),) * 4), SHAPE, T0, TAU, DT, level=2.0)
+        assert loss_options("test_constant") == {"level": 1.0}
+        loss = make_loss("test_constant", EventArrays(*(np.zeros(0),) * 4), SHAPE, WINDOW, level=2.0)
         assert loss(np.zeros(2))[0] == 2.0
         with pytest.raises(ValueError, match="test_constant"):
             register_loss("test_constant")(_constant)

@@ -8,12 +8,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from _analytic_events import translating_rectangle
-from estimator.defaults import DEFAULT_DT, DEFAULT_TAU
+from estimator.defaults import DEFAULT_DT
 from estimator.losses import available_losses, make_loss
 from estimator.representation import EventArrays
 from estimator.solvers.patch import estimate_patch_flow, loss_landscape, patch_events
+from estimator.window import Window
 
 T0 = 0.1
+WINDOW = Window(T0)
 PATCH = (32, 32)
 ACCURACY = 0.02
 """px per dt: the brief's bound on the error for sharp patterns."""
@@ -33,7 +35,7 @@ def _rectangle_in_patch(flow, shape=PATCH, t_corners=T0):
 @pytest.mark.parametrize("name", available_losses())
 @pytest.mark.parametrize("flow", [(2.0, -1.0), (1.3, -0.7), (-0.6, 0.45), (-1.75, -0.3)])
 def test_recovers_the_flow_of_a_translating_rectangle(name, flow):
-    loss = make_loss(name, _rectangle_in_patch(flow), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss(name, _rectangle_in_patch(flow), PATCH, WINDOW)
     result = estimate_patch_flow(loss)
     assert np.hypot(*(result.flow - flow)) < ACCURACY
     assert result.loss <= result.landscape.min()
@@ -44,7 +46,7 @@ def test_surface_matching_is_blind_to_motion_along_the_edges_of_a_rectangle_movi
     # The aperture problem, made total by the rule that drops terms with undefined neighbours:
     # moving in y only, the rectangle's time surfaces are a strip whose values depend on y alone,
     # so every shift along x keeps S'(x + u) = S(x) where both are defined, and the loss is zero.
-    loss = make_loss("surface_matching", _rectangle_in_patch((0.0, 2.0)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss("surface_matching", _rectangle_in_patch((0.0, 2.0)), PATCH, WINDOW)
     along = [loss(np.array([du, 2.0]))[0] for du in (-2.0, -1.0, 1.0, 2.0, 3.0)]
     assert max(along) < 1e-12
     assert loss(np.array([0.0, 1.0]))[0] > 1e-3
@@ -52,7 +54,7 @@ def test_surface_matching_is_blind_to_motion_along_the_edges_of_a_rectangle_movi
 
 @pytest.mark.parametrize("name", available_losses())
 def test_both_refinements_reach_the_same_flow(name):
-    loss = make_loss(name, _rectangle_in_patch((1.3, -0.7)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss(name, _rectangle_in_patch((1.3, -0.7)), PATCH, WINDOW)
     ours = estimate_patch_flow(loss, optimizer="bfgs")
     scipy = estimate_patch_flow(loss, optimizer="l-bfgs-b")
     assert np.hypot(*(ours.flow - scipy.flow)) < 5e-3
@@ -60,7 +62,7 @@ def test_both_refinements_reach_the_same_flow(name):
 
 @pytest.mark.parametrize("name", available_losses())
 def test_one_whole_box_grid_finds_the_same_flow_as_coarse_to_fine(name):
-    loss = make_loss(name, _rectangle_in_patch((-0.6, 0.45)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss(name, _rectangle_in_patch((-0.6, 0.45)), PATCH, WINDOW)
     whole = estimate_patch_flow(loss, coarse_step=None)
     assert whole.landscape.shape == (25, 25)
     np.testing.assert_array_equal(whole.grid_u, np.arange(-3, 3.01, 0.25))
@@ -72,7 +74,7 @@ def test_patch_cut_from_a_larger_recording_recovers_its_flow():
     events = _rectangle_in_patch(flow, shape=(64, 80))
     patch = patch_events(events, 24, 16, 56, 48)
     assert patch.shape == PATCH and patch.origin == (24, 16)
-    loss = make_loss("surface_matching", patch.events, patch.shape, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss("surface_matching", patch.events, patch.shape, WINDOW)
     assert np.hypot(*(estimate_patch_flow(loss).flow - flow)) < ACCURACY
 
 
@@ -98,14 +100,14 @@ def test_patch_events_keeps_exactly_the_events_inside_in_patch_coordinates(seed,
 @pytest.mark.parametrize("n_events", [0, 1])
 def test_empty_and_one_event_windows_give_zero_flow_and_finite_loss(name, n_events):
     events = EventArrays(np.full(n_events, 5), np.full(n_events, 5), np.full(n_events, T0), np.ones(n_events, np.int8))
-    result = estimate_patch_flow(make_loss(name, events, PATCH, T0, DEFAULT_TAU, DEFAULT_DT))
+    result = estimate_patch_flow(make_loss(name, events, PATCH, WINDOW))
     np.testing.assert_array_equal(result.flow, [0.0, 0.0])
     assert result.loss == 0.0
     assert result.iterations == 0
 
 
 def test_landscape_of_a_plain_callable_equals_the_batched_one():
-    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.5)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.5)), PATCH, WINDOW)
 
     class PlainLoss:
         name = "plain"
@@ -123,7 +125,7 @@ def test_landscape_of_a_plain_callable_equals_the_batched_one():
 
 def test_estimate_stays_inside_the_search_box():
     # True flow (2.4, 0) lies outside a search box of radius 1.5: the estimate sits on its edge.
-    loss = make_loss("surface_matching", _rectangle_in_patch((2.4, 0.0)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss("surface_matching", _rectangle_in_patch((2.4, 0.0)), PATCH, WINDOW)
     result = estimate_patch_flow(loss, search_radius=1.5)
     assert np.all(np.abs(result.flow) <= 1.5)
     assert result.flow[0] == pytest.approx(1.5)
@@ -138,9 +140,15 @@ def test_estimate_stays_inside_the_search_box():
     ],
 )
 def test_bad_solver_arguments_are_named(kwargs, named):
-    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.0)), PATCH, T0, DEFAULT_TAU, DEFAULT_DT)
+    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.0)), PATCH, WINDOW)
     with pytest.raises(ValueError, match=named):
         estimate_patch_flow(loss, **kwargs)
+
+
+def test_solver_options_are_keyword_only():
+    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.0)), PATCH, WINDOW)
+    with pytest.raises(TypeError):
+        estimate_patch_flow(loss, 1.5)
 
 
 @pytest.mark.parametrize("bounds", [(5, 0, 5, 10), (0, 8, 10, 3), (0.5, 0, 4, 4)])

@@ -1,4 +1,4 @@
-"""Real recordings (../shared/data/real): read through faery with the right size, count and span."""
+"""Real recordings (tests/data/real, vendored with their licence): read through faery, right size, count, span."""
 
 from pathlib import Path
 
@@ -7,9 +7,7 @@ import pytest
 
 from tsmsim.io import EventFileWriter, read_events, read_ground_truth
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-
-pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real recordings not found at {REAL}")
+REAL = Path(__file__).parent / "data" / "real"
 
 
 @pytest.mark.parametrize(
@@ -24,6 +22,12 @@ def test_real_recording_matches_its_published_description(name, size, count, spa
     events.validate()
     assert 0.2 < np.mean(events.p > 0) < 0.8
     assert read_ground_truth(REAL / name) is None
+
+
+def test_the_recordings_travel_with_their_licence():
+    readme = (REAL / "README.md").read_text()
+    assert "MIT" in readme and "Permission is hereby granted" in readme
+    assert {p.name for p in REAL.iterdir()} >= {"dvs.es", "evt2.raw", "README.md"}
 
 
 def test_real_formats_are_read_only(tmp_path):

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from tsmsim.render.planar import render
-from tsmsim.scene import SceneError, available_scenes, load_scene, scene_from_dict
+from tsmsim.scene import SceneError, available_scenes, catalogue_toml, load_scene, scene_from_dict
 from tsmsim.scene import motion as mo
 from tsmsim.scene import texture as tx
-from tsmsim.scene.loader import SCENES_DIR
 from tsmsim.scene.scene import Camera, Layer, Scene
 
 REQUIRED_SCENES = {"rectangle", "checkerboard", "brick", "grass", "rotation", "zoom", "objects", "speed_change"}
@@ -60,7 +59,7 @@ def test_paper_rectangle_moves_two_right_one_up_per_five_ms():
 
 
 def test_keyframed_translation_passes_through_its_keyframes():
-    data = tomllib.loads((SCENES_DIR / "speed_change.toml").read_text())
+    data = tomllib.loads(catalogue_toml("speed_change"))
     scene = load_scene("speed_change")
     kf = data["background"]["motion"]["translation"]
     m = scene.background.motion
@@ -125,7 +124,7 @@ def test_loading_a_missing_or_invalid_file_names_it(tmp_path):
     with pytest.raises(SceneError, match="broken.toml: not valid TOML"):
         load_scene(bad)
     typo = tmp_path / "typo.toml"
-    typo.write_text((SCENES_DIR / "rectangle.toml").read_text().replace("[camera]", "[camera]\nwidht = 3"))
+    typo.write_text(catalogue_toml("rectangle").replace("[camera]", "[camera]\nwidht = 3"))
     with pytest.raises(SceneError, match=r"typo.toml: camera.widht: unknown key"):
         load_scene(typo)
 

@@ -5,7 +5,7 @@ import pytest
 
 from tsmsim.events import Events
 from tsmsim.groundtruth import layer_displacement
-from tsmsim.io import read_events, read_ground_truth, read_scene_toml
+from tsmsim.io import read_events, read_ground_truth, read_metadata, read_scene_toml
 from tsmsim.scene import load_scene, scene_from_dict
 from tsmsim.sensor import SamplingConfig, SensorConfig
 from tsmsim.simulate import simulate, simulate_chunks
@@ -91,13 +91,13 @@ def test_streamed_chunks_equal_the_in_memory_run(monkeypatch):
     assert Events.concatenate(chunks, width=scene.camera.width, height=scene.camera.height) == whole
 
 
-def test_cli_simulation_writes_a_self_describing_file(tmp_path, monkeypatch):
-    import tsmsim.cli
-    from tsmsim.cli import main
+def test_simulation_to_a_file_is_self_describing(tmp_path, monkeypatch):
+    import tsmsim.simulate as sim
 
-    monkeypatch.setattr(tsmsim.cli, "GT_BATCH", 1)  # ground truth written one sample at a time
+    monkeypatch.setattr(sim, "GT_BATCH", 1)  # ground truth written one sample at a time
     out = tmp_path / "rect.h5"
-    assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.02"]) == 0
+    summary = sim.simulate_to_file(load_scene("rectangle"), out, t_end=0.02, seed=3)
+    assert summary.path == out and summary.n_velocity_maps == 3 and summary.n_displacement_maps == 2
     events = read_events(out)
     assert len(events) > 1000 and events.t.max() <= 0.02
     gt = read_ground_truth(out)
@@ -105,3 +105,4 @@ def test_cli_simulation_writes_a_self_describing_file(tmp_path, monkeypatch):
     np.testing.assert_allclose(gt.intervals, [[0.0, 0.005], [0.01, 0.015]], atol=1e-12)
     np.testing.assert_allclose(gt.displacement[0][140, 150], [2.0, -1.0], atol=1e-6)
     assert 'name = "rectangle"' in read_scene_toml(out)
+    assert read_metadata(out)["seed"] == 3 and read_metadata(out)["textures"] == []

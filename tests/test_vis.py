@@ -7,7 +7,10 @@ import colorsys
 import numpy as np
 import pytest
 
-from estimator.vis import COLOR_WHEEL, color_wheel_legend, flow_to_color, quiver_plot
+from estimator.vis import (
+    COLOR_WHEEL, LEGEND_NO_DATA_NOTE, NO_DATA_COLOR, color_wheel_legend, flow_image_with_legend, flow_to_color,
+    quiver_plot,
+)
 
 N_DIRECTIONS = 8
 
@@ -55,13 +58,34 @@ def test_flows_beyond_max_magnitude_are_darker():
     assert image[0, 1].max() < image[0, 0].max()
 
 
-def test_masked_and_non_finite_pixels_are_black():
+def test_pixels_without_data_are_neutral_grey_whatever_their_flow():
     flow = np.ones((2, 2, 2))
     flow[0, 0, 0] = np.nan
+    flow[1, 0] = [5.0, -3.0]  # a flow TV filled in: not drawn
     mask = np.array([[True, True], [False, True]])
     image = flow_to_color(flow, mask=mask)
-    assert np.all(image[0, 0] == 0) and np.all(image[1, 0] == 0)
-    assert image[0, 1].max() > 0
+    assert NO_DATA_COLOR == (128, 128, 128)
+    np.testing.assert_array_equal(image[0, 0], NO_DATA_COLOR)
+    np.testing.assert_array_equal(image[1, 0], NO_DATA_COLOR)
+    np.testing.assert_array_equal(image[0, 1], image[1, 1])  # the same flow (1, 1) with data
+    assert len(set(image[0, 1].tolist())) > 1  # a colour, not grey
+
+
+def test_no_wheel_colour_is_the_no_data_grey():
+    # Grey has three equal channels; every wheel colour but white (zero flow) has unequal ones.
+    angles = np.linspace(-np.pi, np.pi, 721)
+    for radius in (0.01, 0.5, 1.0, 3.0):
+        flow = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)[None]
+        image = flow_to_color(flow, max_magnitude=1.0).astype(int)
+        assert np.all(image.max(axis=-1) - image.min(axis=-1) > 0)
+
+
+def test_the_scale_is_set_by_the_pixels_with_data_only():
+    flow = np.zeros((1, 2, 2))
+    flow[0, 0] = [1.0, 0.0]
+    flow[0, 1] = [100.0, 0.0]  # no data: must not wash out the colour of the pixel with data
+    image = flow_to_color(flow, mask=np.array([[True, False]]))
+    np.testing.assert_array_equal(image[0, 0], flow_to_color(flow[:, :1], max_magnitude=1.0)[0, 0])
 
 
 def test_color_is_scale_invariant_with_matching_max_magnitude():
@@ -77,6 +101,54 @@ def test_legend_is_a_disc_of_the_wheel_on_white():
     # the rim pixel on the right is the fully saturated colour of a flow pointing right
     np.testing.assert_array_equal(legend[32, 64], flow_to_color(np.array([[[1.0, 0.0]]]), 1.0)[0, 0])
     assert COLOR_WHEEL.shape == (55, 3)
+
+
+def _text_pixels(panel: np.ndarray) -> np.ndarray:
+    """Dark, uncoloured pixels: the legend's black text."""
+    rgb = panel.astype(int)
+    return (rgb.max(axis=-1) < 100) & (rgb.max(axis=-1) - rgb.min(axis=-1) < 30)
+
+
+@pytest.mark.parametrize("shape", [(260, 346), (40, 30), (5, 4)])
+def test_flow_image_with_legend_shows_the_flow_the_wheel_and_the_no_data_note(shape):
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    flow = np.stack([xs - w / 2, ys - h / 2], axis=-1) / max(h, w)
+    mask = np.ones(shape, bool)
+    mask[:, : w // 2] = False
+    image = flow_image_with_legend(flow, mask)
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+    assert image.shape[0] >= h and image.shape[1] > w
+    np.testing.assert_array_equal(image[:h, :w], flow_to_color(flow, mask=mask))
+    assert np.all(image[h:, :w] == 255)
+    legend = image[:, w:]
+    saturated = (legend.astype(int).max(axis=-1) - legend.astype(int).min(axis=-1)) > 200
+    assert saturated.sum() >= 4  # the wheel's rim
+    assert np.all(legend == NO_DATA_COLOR, axis=-1).sum() >= 4  # the swatch beside the note
+    assert _text_pixels(legend).sum() > 20  # the lines of text
+    assert LEGEND_NO_DATA_NOTE == "grey: no data"
+
+
+def test_legend_text_lies_under_the_wheel_as_wide_as_its_lines():
+    import cv2
+
+    flow = np.zeros((90, 120, 2))
+    flow[..., 0] = 2.0
+    image = flow_image_with_legend(flow, unit="px/dt")
+    legend = image[:, 120:]
+    written = _text_pixels(legend)
+    rows = np.flatnonzero(written.any(axis=1))
+    assert rows.size and rows.min() > legend.shape[1] // 2  # under the wheel
+    (width, _), _ = cv2.getTextSize("rim: 2 px/dt", cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+    assert np.flatnonzero(written.any(axis=0)).max() >= width // 2
+
+
+def test_flow_image_with_legend_rim_follows_max_magnitude():
+    flow = np.zeros((60, 80, 2))
+    flow[..., 0] = 1.0
+    half = flow_image_with_legend(flow, max_magnitude=2.0)
+    np.testing.assert_array_equal(half[:60, :80], flow_to_color(flow, max_magnitude=2.0))
+    assert not np.array_equal(half, flow_image_with_legend(flow))
 
 
 def test_quiver_plot_draws_one_arrow_per_grid_point_in_the_mask():
@@ -95,8 +167,9 @@ def test_quiver_plot_draws_one_arrow_per_grid_point_in_the_mask():
     "call",
     [lambda: flow_to_color(np.zeros((3, 4))), lambda: flow_to_color(np.zeros((3, 4, 2)), mask=np.ones((4, 3), bool)),
      lambda: flow_to_color(np.zeros((3, 4, 2)), max_magnitude=0.0), lambda: quiver_plot(np.zeros((3, 4, 2)), 0),
-     lambda: color_wheel_legend(0)],
-    ids=["flow-shape", "mask-shape", "max-magnitude", "step", "legend-size"],
+     lambda: color_wheel_legend(0), lambda: flow_image_with_legend(np.zeros((3, 4, 2)), np.ones((3, 4))),
+     lambda: flow_image_with_legend(np.zeros((3, 4, 2)), max_magnitude=-1.0)],
+    ids=["flow-shape", "mask-shape", "max-magnitude", "step", "legend-size", "legend-mask-dtype", "legend-rim"],
 )
 def test_bad_arguments_are_rejected(call):
     with pytest.raises(ValueError):

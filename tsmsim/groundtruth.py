@@ -127,7 +127,7 @@ def _pixel_grid(shape: tuple[int, int]) -> np.ndarray:
 
 def _layer_velocity(motion, t: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (px/s) and depth sign of image ``points`` (..., 3) on one layer."""
-    inv = np.linalg.inv(motion.homography(t))
+    inv = motion.inverse_homography(t)
     q = points @ (motion.homography_derivative(t) @ inv).T  # d/dt of the image point, at scale 1
     vel = q[..., :2] - points[..., :2] * q[..., 2:3]
     return vel, (points @ inv[2]) > 0
@@ -245,7 +245,7 @@ def layer_displacement(motion, t0: float, t1: float, points: np.ndarray) -> tupl
     Returns ``(displacement (..., 2), front (...))``; ``front`` is False where
     the point is behind the camera at either time (displacement then 0).
     """
-    inv0 = np.linalg.inv(motion.homography(t0))
+    inv0 = motion.inverse_homography(t0)
     q = points @ (motion.homography(t1) @ inv0).T
     front = (q[..., 2] > 0) & ((points @ inv0.T)[..., 2] > 0)
     safe = np.where(front, q[..., 2], 1.0)[..., None]

@@ -10,8 +10,11 @@ chunks (bounded memory, for streaming to disk); :func:`simulate` collects them.
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +31,10 @@ from tsmsim.sensor import (
     next_sample_time_checked,
 )
 
-__all__ = ["SimulationResult", "default_ground_truth_times", "simulate", "simulate_chunks"]
+__all__ = [
+    "GT_BATCH", "SimulationResult", "SimulationSummary", "default_ground_truth_times", "simulate",
+    "simulate_chunks", "simulate_to_file",
+]
 
 CHUNK_EVENTS = 1_000_000
 """Events gathered before a chunk is yielded (bounds memory while streaming)."""
@@ -37,6 +43,9 @@ GT_DT = 0.005
 """Default interval (s) of the ground-truth displacement maps: the paper's dt."""
 GT_PERIOD = 0.010
 """Default spacing (s) of ground-truth samples."""
+
+GT_BATCH = 16
+"""Ground-truth samples computed and written at a time by :func:`simulate_to_file` (bounds memory)."""
 
 
 @dataclass(frozen=True)
@@ -168,3 +177,108 @@ def simulate(
         default_intervals if gt_intervals is None else gt_intervals,
     )
     return SimulationResult(Events.concatenate(chunks, width=w, height=h), gt, np.asarray(times))
+
+
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What :func:`simulate_to_file` wrote.
+
+    Attributes
+    ----------
+    scene : str
+        The scene's name.
+    path : pathlib.Path
+        The file written.
+    n_events, n_renders : int
+        Events written and render times used.
+    t_start, t_end : float
+        Simulated window in seconds.
+    seconds : float
+        Wall time of the event simulation (ground truth excluded), seconds.
+    n_velocity_maps, n_displacement_maps : int
+        Ground-truth samples written (0 for files that hold events only).
+    """
+
+    scene: str
+    path: Path
+    n_events: int
+    n_renders: int
+    t_start: float
+    t_end: float
+    seconds: float
+    n_velocity_maps: int
+    n_displacement_maps: int
+
+
+def simulate_to_file(
+    scene: Scene,
+    path: str | os.PathLike,
+    *,
+    sensor: SensorConfig = SensorConfig(),
+    sampling: SamplingConfig = SamplingConfig(),
+    seed: int = 0,
+    supersampling: int = 1,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    gt_period: float = GT_PERIOD,
+    gt_dt: float = GT_DT,
+    progress: Callable[[float], None] | None = None,
+) -> SimulationSummary:
+    """Simulate ``scene`` straight into an event file, streamed with bounded memory.
+
+    The file (format by suffix, see :mod:`tsmsim.io`) gets the events, the
+    ground truth at the times of :func:`default_ground_truth_times`, the
+    scene's TOML text and the run's metadata (seed, sensor and sampling
+    settings, and where each file texture came from, see
+    :func:`tsmsim.scene.texture_manifest`), so that the scene can be rebuilt
+    from the file alone. Text files hold events only. The file appears
+    complete or not at all (written under a temporary name, then renamed).
+
+    Parameters
+    ----------
+    scene : Scene
+        What to simulate.
+    path : path-like
+        Output file; an existing file is replaced (check with
+        :func:`tsmsim.io.check_output` first).
+    sensor, sampling, seed, supersampling, t_start, t_end, progress
+        As for :func:`simulate_chunks`.
+    gt_period : float
+        Seconds between ground-truth velocity samples, ``> 0``.
+    gt_dt : float
+        Interval in seconds of each displacement map, ``> 0``.
+
+    Returns
+    -------
+    SimulationSummary
+    """
+    from tsmsim.io import FORMATS, EventFileWriter
+    from tsmsim.scene import texture_manifest
+
+    t0, t1 = _window(scene, t_start, t_end)
+    times, intervals = default_ground_truth_times(t0, t1, gt_period, gt_dt)
+    file_format = FORMATS.get(Path(path).suffix.lower())  # unknown: the writer says so
+    events_only = bool(file_format and file_format.EVENTS_ONLY)
+    metadata = {
+        "scene": scene.name, "seed": int(seed), "t_start": t0, "t_end": t1, "supersampling": int(supersampling),
+        "sensor": asdict(sensor), "sampling": asdict(sampling), "textures": texture_manifest(scene),
+        "gt_period": float(gt_period), "gt_dt": float(gt_dt),
+    }
+    if events_only:
+        times, intervals = times[:0], intervals[:0]
+    render_times: list[float] = []
+    started = time.perf_counter()
+    with EventFileWriter(path, width=scene.camera.width, height=scene.camera.height,
+                         scene_toml=None if events_only else scene.source,
+                         metadata=None if events_only else metadata) as writer:
+        for chunk in simulate_chunks(scene, sensor, sampling, seed, supersampling, t0, t1,
+                                     progress=progress, render_times=render_times):
+            writer.append(chunk)
+        elapsed = time.perf_counter() - started
+        renderer = PlanarRenderer(scene, supersampling)
+        for start in range(0, max(len(times), len(intervals)), GT_BATCH):  # bounded memory
+            batch = slice(start, start + GT_BATCH)
+            writer.write_ground_truth(compute_ground_truth(renderer, times[batch], intervals[batch]))
+        n_events = writer.n_events
+    return SimulationSummary(scene.name, writer.path, n_events, len(render_times), t0, t1, elapsed,
+                             len(times), len(intervals))

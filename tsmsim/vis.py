@@ -14,14 +14,14 @@ import numpy as np
 from tsmsim.events import Events
 from tsmsim.io._atomic import AtomicTarget
 
-__all__ = ["event_frame", "intensity_strip", "preview_image", "save_png"]
+__all__ = ["event_frame", "intensity_strip", "preview_image", "save_png", "write_preview"]
 
 _ON = np.array([40, 90, 255], np.float64)  # blue: brighter
 _OFF = np.array([255, 60, 40], np.float64)  # red: darker
 
 
 def event_frame(events: Events, t_start: float, t_end: float) -> np.ndarray:
-    """Events with ``t_start <= t < t_end`` drawn on white: ON blue, OFF red.
+    """Events of ``(t_start, t_end]`` drawn on white: ON blue, OFF red.
 
     A pixel's colour saturates with its event count (3 events: full colour).
     """
@@ -50,7 +50,8 @@ def preview_image(events: Events, t_start: float, t_end: float, velocity: np.nda
                   velocity_mask: np.ndarray | None = None, strip: np.ndarray | None = None) -> np.ndarray:
     """Event frame, flow colour image (if given) and intensity strip (if given), stacked.
 
-    ``velocity`` is ``(H, W, 2)`` px/s, coloured by :func:`estimator.vis.flow_to_color`.
+    ``velocity`` is ``(H, W, 2)`` px/s, coloured by :func:`estimator.vis.flow_to_color`;
+    pixels outside ``velocity_mask`` are grey (no ground truth there).
     """
     from estimator.vis import flow_to_color
 
@@ -83,3 +84,29 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
     except BaseException:
         target.discard()
         raise
+
+
+def write_preview(events_path: str | Path, output: str | Path, *, t0: float | None = None,
+                  dt: float = 0.005) -> Path:
+    """Write the preview PNG of an event file; return its path.
+
+    The event frame of ``(t0, t0 + dt]`` (``t0`` in s, default the middle of
+    the recording), the ground-truth velocity at the stored time nearest
+    ``t0`` (read alone, not the whole ground truth) and, when the file
+    stores its scene, the scene rendered at five times.
+    """
+    from tsmsim.io import open_ground_truth, read_events
+    from tsmsim.stored import stored_scene
+
+    events = read_events(events_path)
+    if t0 is None:
+        t0 = float(events.t[0] + (events.t[-1] - events.t[0]) / 2) if len(events) else 0.0
+    velocity = mask = None
+    ground_truth = open_ground_truth(events_path)
+    if ground_truth is not None:
+        with ground_truth:
+            if len(ground_truth.times):
+                velocity, mask = ground_truth.velocity(ground_truth.nearest_velocity_index(t0))
+    scene = stored_scene(events_path)
+    strip = intensity_strip(scene, np.linspace(0.0, scene.duration, 5)) if scene is not None else None
+    return save_png(output, preview_image(events, t0, t0 + dt, velocity, mask, strip))

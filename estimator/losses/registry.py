@@ -1,17 +1,19 @@
-"""Losses by name: ``make_loss("surface_matching", ...)`` or ``make_loss("variance", ...)``.
+"""Losses by name: ``make_loss("surface_matching", events, shape, window)`` or ``make_loss("variance", ...)``.
 
-A loss is built from events and the method's times -- reference ``t0``,
-window ``tau`` and shift ``dt`` (seconds, ``0 < dt < tau``) -- and is then a
-function of the flow alone, in px per ``dt``:
+A loss is built from events and a :class:`~estimator.window.Window` --
+reference ``t0``, window ``tau`` and shift ``dt`` (seconds, ``0 < dt < tau``)
+-- and is then a function of the flow alone, in px per ``dt``:
 
-* ``"surface_matching"``: ``S`` at ``t0`` and ``S'`` at ``t0 + dt``, both with
-  window ``tau``; options ``rho`` (``"l1"``, ``"charbonnier"``, ``"l2"``) and
-  ``normalise``. See :mod:`estimator.losses.surface_matching`.
+* ``"surface_matching"``: ``S`` at ``t0`` from the events of ``(t0 - tau, t0]``
+  and ``S'`` at ``t0 + dt`` from those of ``(t0 + dt - tau, t0 + dt]``;
+  options ``rho`` (``"l1"``, ``"charbonnier"``, ``"l2"``) and ``normalise``.
+  See :mod:`estimator.losses.surface_matching`.
 * ``"variance"``: the events of ``(t0 - tau, t0 + dt]`` warped to ``t0``;
-  option ``sigma`` (px, default :data:`~estimator.losses.variance.DEFAULT_VARIANCE_SIGMA`).
+  option ``sigma`` (px, default :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
   See :mod:`estimator.losses.variance`.
 
-New losses join with the :func:`register_loss` decorator.
+New losses join with the :func:`register_loss` decorator; :func:`loss_options`
+lists a loss's options and their defaults.
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.losses.surface_matching import SurfaceMatchingLoss
-from estimator.losses.variance import DEFAULT_VARIANCE_SIGMA, VarianceLoss
-from estimator.representation import _check_shape, time_surfaces
+from estimator.losses.variance import VarianceLoss
+from estimator.representation import as_shape, time_surfaces
+from estimator.window import Window, require_window
 
-__all__ = ["LOSSES", "GridLoss", "Loss", "available_losses", "make_loss", "register_loss"]
+__all__ = ["LOSSES", "GridLoss", "Loss", "available_losses", "loss_options", "make_loss", "register_loss"]
 
 
 @runtime_checkable
@@ -47,7 +51,11 @@ class GridLoss(Loss, Protocol):
 
 
 LossBuilder = Callable[..., Loss]
-"""``builder(events, shape, t0, tau, dt, **options) -> Loss``, called with validated times."""
+"""``builder(events, shape, window, **options) -> Loss``, called with a validated shape and
+:class:`~estimator.window.Window`; its parameters after ``window`` are the loss's options."""
+
+_BUILDER_ARGUMENTS = 3
+"""``events, shape, window``: the parameters of a builder before its options."""
 
 LOSSES: dict[str, LossBuilder] = {}
 """Every registered loss builder by name."""
@@ -70,63 +78,70 @@ def available_losses() -> list[str]:
     return sorted(LOSSES)
 
 
-def make_loss(name: str, events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float, **options: Any) -> Loss:
-    """Build the loss called ``name`` for events around ``t0``.
+def loss_options(name: str) -> dict[str, Any]:
+    """The options of the loss called ``name`` and their defaults (``inspect.Parameter.empty`` if none).
+
+    Raises ValueError listing the known names for an unknown ``name``.
+    """
+    if name not in LOSSES:
+        raise ValueError(f"unknown loss {name!r}; expected one of {available_losses()}")
+    parameters = list(inspect.signature(LOSSES[name]).parameters.values())[_BUILDER_ARGUMENTS:]
+    return {p.name: p.default for p in parameters}
+
+
+def make_loss(name: str, events: Any, shape: tuple[int, int], window: Window, **options: Any) -> Loss:
+    """Build the loss called ``name`` for the events of a window.
 
     Parameters
     ----------
     name : str
         One of :func:`available_losses`.
     events : object with ``x, y, t, p`` or tuple
-        Events in any order (see :func:`estimator.representation.as_event_arrays`).
+        Events in any order (see :func:`estimator.representation.as_event_arrays`);
+        only those of ``(window.start, window.end]`` matter.
     shape : (H, W)
         Image (or patch) size in pixels.
-    t0 : float
-        Reference time, seconds.
-    tau : float
-        Time-surface window, seconds, ``> 0``.
-    dt : float
-        Shift, seconds, ``0 < dt < tau``; the unit of the flow.
+    window : Window
+        Reference time ``t0``, window ``tau`` and shift ``dt`` in seconds;
+        ``dt`` is the unit of the flow.
     **options
-        Options of that loss (see the module docstring).
+        Options of that loss (see the module docstring and :func:`loss_options`).
 
     Returns
     -------
     Loss
         Callable ``loss(flow) -> (value, gradient)``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``name`` (listing the known ones) or a bad shape.
+    TypeError
+        If ``window`` is not a :class:`~estimator.window.Window`, or for an
+        option the loss does not have (naming it and listing the accepted ones).
     """
-    if name not in LOSSES:
-        raise ValueError(f"unknown loss {name!r}; expected one of {available_losses()}")
-    shape = _check_shape(shape)
-    if not np.isfinite(t0):
-        raise ValueError(f"t0 must be a finite time in seconds, got {t0!r}")
-    if not (np.isfinite(tau) and tau > 0):
-        raise ValueError(f"tau must be a positive number of seconds, got {tau!r}")
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-    if dt >= tau:
-        raise ValueError(f"dt must be shorter than tau, got dt={dt!r} >= tau={tau!r}")
-    builder = LOSSES[name]
-    accepted = list(inspect.signature(builder).parameters)[5:]
+    accepted = list(loss_options(name))
+    shape = as_shape(shape)
+    window = require_window(window)
     unknown = sorted(set(options) - set(accepted))
     if unknown:
         raise TypeError(f"loss {name!r} has no option(s) {unknown}; it accepts {accepted}")
-    return builder(events, shape, float(t0), float(tau), float(dt), **options)
+    return LOSSES[name](events, shape, window, **options)
 
 
 @register_loss("surface_matching")
 def _surface_matching(
-    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
-    rho: str = "l1", normalise: bool = False,
+    events: Any, shape: tuple[int, int], window: Window, rho: str = "l1", normalise: bool = False,
 ) -> SurfaceMatchingLoss:
-    surface = time_surfaces(events, shape, t0, tau)
-    shifted = time_surfaces(events, shape, t0 + dt, tau)
+    surface = time_surfaces(events, shape, t_ref=window.t0, tau=window.tau)
+    shifted = time_surfaces(events, shape, t_ref=window.end, tau=window.tau)
     return SurfaceMatchingLoss(surface, shifted, rho=rho, normalise=normalise)
 
 
 @register_loss("variance")
 def _variance(
-    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
-    sigma: float = DEFAULT_VARIANCE_SIGMA,
+    events: Any, shape: tuple[int, int], window: Window, sigma: float = DEFAULT_VARIANCE_SIGMA,
 ) -> VarianceLoss:
-    return VarianceLoss(events, shape, t_ref=t0, dt=dt, t_start=t0 - tau, t_end=t0 + dt, sigma=sigma)
+    return VarianceLoss(
+        events, shape, t_ref=window.t0, dt=window.dt, t_start=window.start, t_end=window.end, sigma=sigma,
+    )

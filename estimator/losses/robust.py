@@ -22,9 +22,10 @@ the same form with ``CHARBONNIER_EPS`` = 1 ms: quadratic for residuals below
 a millisecond, linear above, a smoother landscape for quasi-Newton solvers.
 
 Each formula is written once, in a small inline numba function; the loss
-kernels reach them through :func:`rho_and_derivative` (one residual) and
-:func:`sum_rho_of_difference` (a row of residuals, vectorised), and
-:class:`Rho` evaluates them on arrays.
+kernels of this package reach them through the private ``_rho_and_derivative``
+(one residual) and ``_sum_rho_of_difference`` (a row of residuals, vectorised),
+compiled with the fastmath flags ``_SUM_FASTMATH``; :class:`Rho` evaluates
+them on arrays.
 """
 
 from __future__ import annotations
@@ -34,10 +35,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = [
-    "CHARBONNIER_EPS", "L1_EPS", "RHOS", "SUM_FASTMATH", "Rho", "available_rhos", "get_rho", "rho_and_derivative",
-    "sum_rho_of_difference",
-]
+__all__ = ["CHARBONNIER_EPS", "L1_EPS", "RHOS", "Rho", "available_rhos", "get_rho"]
 
 L1_EPS = 1e-5
 """Smoothing band of the ``"l1"`` penalty, in seconds (10 us)."""
@@ -49,7 +47,7 @@ _KIND_SMOOTH_ABS = 0
 _KIND_HALF_SQUARE = 1
 
 
-SUM_FASTMATH = {"reassoc", "nsz", "contract"}
+_SUM_FASTMATH = {"reassoc", "nsz", "contract"}
 """numba fastmath flags of kernels that sum over pixels: they let the sums vectorise
 (reassociation), and leave out "nnan" so that NaN (undefined) terms are still caught.
 Inlined helpers run under their caller's flags, so callers use these too."""
@@ -67,15 +65,15 @@ def _half_square(r):
 
 
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def rho_and_derivative(kind, eps, r):
+def _rho_and_derivative(kind, eps, r):
     """Penalty and its derivative at residual ``r`` (seconds), for a kernel code ``kind``."""
     if kind == _KIND_HALF_SQUARE:
         return _half_square(r)
     return _smooth_abs(r, eps)
 
 
-@numba.njit(cache=True, nogil=True, inline="always", fastmath=SUM_FASTMATH, error_model="numpy")
-def sum_rho_of_difference(kind, eps, a, b):
+@numba.njit(cache=True, nogil=True, inline="always", fastmath=_SUM_FASTMATH, error_model="numpy")
+def _sum_rho_of_difference(kind, eps, a, b):
     """Sum of rho(a - b) over the entries where ``a - b`` is not NaN, and their number (float).
 
     ``a`` and ``b`` are 1-D rows of equal length (slices: the loop then
@@ -86,7 +84,7 @@ def sum_rho_of_difference(kind, eps, a, b):
     for i in range(b.shape[0]):
         r = a[i] - b[i]
         defined = r == r
-        total += rho_and_derivative(kind, eps, r)[0] if defined else 0.0
+        total += _rho_and_derivative(kind, eps, r)[0] if defined else 0.0
         terms += 1.0 if defined else 0.0
     return total, terms
 
@@ -94,7 +92,7 @@ def sum_rho_of_difference(kind, eps, a, b):
 @numba.njit(cache=True, nogil=True)
 def _rho_array_kernel(kind, eps, r, value, derivative):
     for i in range(r.shape[0]):
-        value[i], derivative[i] = rho_and_derivative(kind, eps, r[i])
+        value[i], derivative[i] = _rho_and_derivative(kind, eps, r[i])
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from estimator.losses.robust import SUM_FASTMATH, get_rho, rho_and_derivative, sum_rho_of_difference
+from estimator.losses.robust import _SUM_FASTMATH, _rho_and_derivative, _sum_rho_of_difference, get_rho
 from estimator.representation import TimeSurfaces, as_flow
 
 __all__ = ["SurfaceMatchingLoss", "surface_matching_loss"]
@@ -51,7 +51,7 @@ class SurfaceMatchingLoss:
     shifted : TimeSurfaces
         ``S'``, built at ``t0 + dt`` with the same window, same shape.
     rho : str
-        Robust penalty by name, see :mod:`estimator.losses.robust`.
+        Robust penalty by name, see :mod:`estimator.losses.robust` (keyword only, like ``normalise``).
     normalise : bool
         Divide by the number of terms taking part (default: the paper's sum).
 
@@ -63,7 +63,7 @@ class SurfaceMatchingLoss:
     name = "surface_matching"
 
     def __init__(
-        self, surface: TimeSurfaces, shifted: TimeSurfaces, rho: str = "l1", normalise: bool = False,
+        self, surface: TimeSurfaces, shifted: TimeSurfaces, *, rho: str = "l1", normalise: bool = False,
     ) -> None:
         for label, s in (("surface", surface), ("shifted", shifted)):
             if not isinstance(s, TimeSurfaces):
@@ -142,7 +142,7 @@ def _split_offsets(grid: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray,
 
 
 def surface_matching_loss(
-    surface: TimeSurfaces, shifted: TimeSurfaces, flow: Any, rho: str = "l1", normalise: bool = False,
+    surface: TimeSurfaces, shifted: TimeSurfaces, flow: Any, *, rho: str = "l1", normalise: bool = False,
 ) -> tuple[float, np.ndarray]:
     """Surface-matching loss ``sum_p sum_x rho(S'_p(x + u(x)) - S_p(x))`` and its exact gradient.
 
@@ -155,7 +155,7 @@ def surface_matching_loss(
     flow : (2,) or (H, W, 2) array_like
         Flow in px per ``dt``: one for the whole image (patch) or one per pixel ``[y, x]``.
     rho : str
-        Robust penalty: ``"l1"`` (default, the paper's), ``"charbonnier"`` or ``"l2"``.
+        Robust penalty: ``"l1"`` (default, the paper's), ``"charbonnier"`` or ``"l2"`` (keyword only).
     normalise : bool
         Mean over the terms taking part instead of the paper's sum.
 
@@ -166,10 +166,10 @@ def surface_matching_loss(
     gradient : float64 array shaped like ``flow``
         ``dL/du``, exact for the bilinear interpolant (one-sided at cell borders).
     """
-    return SurfaceMatchingLoss(surface, shifted, rho, normalise)(flow)
+    return SurfaceMatchingLoss(surface, shifted, rho=rho, normalise=normalise)(flow)
 
 
-@numba.njit(cache=True, nogil=True, inline="always", fastmath=SUM_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, nogil=True, inline="always", fastmath=_SUM_FASTMATH, error_model="numpy")
 def _row_terms(kind, eps, top, bottom, surface_row, fx, fy):
     """Terms of one row for one flow: loss, count, d/du, d/dv.
 
@@ -190,7 +190,7 @@ def _row_terms(kind, eps, top, bottom, surface_row, fx, fy):
         lower = c + fx * (d - c)
         r = upper + fy * (lower - upper) - surface_row[x]
         defined = r == r
-        penalty, slope = rho_and_derivative(kind, eps, r)
+        penalty, slope = _rho_and_derivative(kind, eps, r)
         total += penalty if defined else 0.0
         terms += 1.0 if defined else 0.0
         grad_u += slope * ((1.0 - fy) * (b - a) + fy * (d - c)) if defined else 0.0
@@ -198,7 +198,7 @@ def _row_terms(kind, eps, top, bottom, surface_row, fx, fy):
     return total, terms, grad_u, grad_v
 
 
-@numba.njit(cache=True, nogil=True, fastmath=SUM_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
 def _single_flow_kernel(surface, shifted, u, v, kind, eps, grad):
     """Loss and number of terms for one flow (u, v); gradient into ``grad`` (2,).
 
@@ -253,7 +253,7 @@ def _interpolate_padded(shifted, fx, fy, ix0, iy0, padded):
                 padded[c, j, i] = top + fy * (bottom - top)
 
 
-@numba.njit(cache=True, nogil=True, fastmath=SUM_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
 def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, kind, eps, normalise, out):
     n_channels, h, w = surface.shape
     ix0, iy0 = int_u.min(), int_v.min()
@@ -273,7 +273,7 @@ def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_
                     terms = 0.0
                     for c in range(n_channels):
                         for y in range(h):
-                            row_total, row_terms = sum_rho_of_difference(
+                            row_total, row_terms = _sum_rho_of_difference(
                                 kind, eps, padded[c, y + oy, ox:ox + w], surface[c, y],
                             )
                             total += row_total
@@ -306,7 +306,7 @@ def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, e
         r = top + fy * (bottom - top) - value[k]
         if np.isnan(r):
             continue
-        penalty, slope = rho_and_derivative(kind, eps, r)
+        penalty, slope = _rho_and_derivative(kind, eps, r)
         total += penalty
         terms += 1.0
         grad_x[k] = slope * ((1.0 - fy) * (b - a) + fy * (d - cc))

@@ -1,8 +1,9 @@
 """The contrast-maximisation baseline: negative variance of the image of warped events.
 
 With ``I_u`` the image of warped events (:func:`estimator.representation.image_of_warped_events`),
-``B`` the zero-padded Gaussian blur of ``sigma`` px and ``N = H * W``, the
-loss is
+``B`` the zero-padded Gaussian blur of ``sigma`` px (default
+:data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`, the same at every entry
+point) and ``N = H * W``, the loss is
 
     L(u) = -Var(B I_u) = -(1/N) sum_x (B I_u(x) - mean(B I_u))**2,
 
@@ -30,20 +31,15 @@ from typing import Any
 import numba
 import numpy as np
 
+from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.representation import (
-    _check_shape, as_flow, blur_kernel, event_flows, gaussian_weights, select_window, vote_kernel,
-    warped_cell,
+    as_flow, as_shape, blur_kernel, event_flows, gaussian_weights, select_window, vote_kernel, warped_cell,
 )
 
-__all__ = ["DEFAULT_VARIANCE_SIGMA", "MIN_EVENTS", "VarianceLoss", "variance_loss"]
+__all__ = ["MIN_EVENTS", "VarianceLoss", "variance_loss"]
 
 MIN_EVENTS = 2
 """Fewest events in a window for the variance loss to depend on the flow."""
-
-DEFAULT_VARIANCE_SIGMA = 1.0
-"""Blur in pixels of the image of warped events used by the ``"variance"`` registry entry,
-the usual choice in contrast maximisation (on the sharp rectangles of the tests, 0, 0.5
-and 1 px all give the flow within 1e-3 px)."""
 
 
 class VarianceLoss:
@@ -56,25 +52,28 @@ class VarianceLoss:
     shape : (H, W)
         Image size.
     t_ref : float
-        Time the events are warped to, seconds.
+        Time the events are warped to, seconds (keyword only, like all times).
     dt : float
         Time unit of the flow, seconds, ``> 0``.
     t_start, t_end : float
-        Window in seconds.
+        Window in seconds: events with ``t_start < t <= t_end``.
     sigma : float
-        Gaussian blur in pixels, ``>= 0``.
+        Gaussian blur in pixels, ``>= 0`` (default
+        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
 
-    Calling it with a flow ``(2,)`` or ``(H, W, 2)`` in px per ``dt`` returns
+    The ``"variance"`` entry of :func:`~estimator.losses.registry.make_loss`
+    builds it from a :class:`~estimator.window.Window` ``w`` with
+    ``t_ref=w.t0, dt=w.dt, t_start=w.start, t_end=w.end``. Calling it with a flow ``(2,)`` or ``(H, W, 2)`` in px per ``dt`` returns
     ``(loss, gradient)``, the gradient shaped like the flow.
     """
 
     name = "variance"
 
     def __init__(
-        self, events: Any, shape: tuple[int, int], t_ref: float, dt: float,
-        t_start: float, t_end: float, sigma: float = 0.0,
+        self, events: Any, shape: tuple[int, int], *, t_ref: float, dt: float,
+        t_start: float, t_end: float, sigma: float = DEFAULT_VARIANCE_SIGMA,
     ) -> None:
-        self.shape = _check_shape(shape)
+        self.shape = as_shape(shape)
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         if not np.isfinite(t_ref):
@@ -83,7 +82,7 @@ class VarianceLoss:
         self.dt = float(dt)
         self.sigma = float(sigma)
         self._taps = gaussian_weights(sigma)
-        self.events = select_window(events, self.shape, t_start, t_end)
+        self.events = select_window(events, self.shape, t_start=t_start, t_end=t_end)
 
     def __call__(self, flow: Any) -> tuple[float, np.ndarray]:
         u = as_flow(flow, self.shape)
@@ -118,8 +117,8 @@ class VarianceLoss:
 
 
 def variance_loss(
-    events: Any, shape: tuple[int, int], t_ref: float, dt: float, flow: Any,
-    t_start: float, t_end: float, sigma: float = 0.0,
+    events: Any, shape: tuple[int, int], flow: Any, *, t_ref: float, dt: float,
+    t_start: float, t_end: float, sigma: float = DEFAULT_VARIANCE_SIGMA,
 ) -> tuple[float, np.ndarray]:
     """Negative variance of the image of warped events and its exact gradient.
 
@@ -129,16 +128,17 @@ def variance_loss(
         Events in any order; those of ``(t_start, t_end]`` inside the image count.
     shape : (H, W)
         Image size.
-    t_ref : float
-        Time the events are warped to, seconds.
-    dt : float
-        Time unit of the flow, seconds, ``> 0``.
     flow : (2,) or (H, W, 2) array_like
         Flow in px per ``dt``; a field is looked up at each event's own pixel.
+    t_ref : float
+        Time the events are warped to, seconds (keyword only, like all times).
+    dt : float
+        Time unit of the flow, seconds, ``> 0``.
     t_start, t_end : float
-        Window in seconds.
+        Window in seconds: events with ``t_start < t <= t_end``.
     sigma : float
-        Gaussian blur in pixels, ``>= 0``.
+        Gaussian blur in pixels, ``>= 0`` (default
+        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
 
     Returns
     -------
@@ -147,7 +147,7 @@ def variance_loss(
     gradient : float64 array shaped like ``flow``
         ``dL/du``; for a field, entry ``[y, x]`` sums over the events at that pixel.
     """
-    return VarianceLoss(events, shape, t_ref, dt, t_start, t_end, sigma)(flow)
+    return VarianceLoss(events, shape, t_ref=t_ref, dt=dt, t_start=t_start, t_end=t_end, sigma=sigma)(flow)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -4,8 +4,10 @@ Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
 
     E(u) = sum_p sum_x |S'_p(x + u(x)) - S_p(x)| + lambda_tv * TV(u),
 
-where ``S_p`` is the time surface of polarity ``p`` at ``t0`` and ``S'_p``
-the one at ``t0 + dt`` (Nagata, Sekikawa and Aoki, Sensors 21(4):1150,
+where ``S_p`` is the time surface of polarity ``p`` at ``t0`` (events of
+``(t0 - tau, t0]``) and ``S'_p`` the one at ``t0 + dt`` (events of
+``(t0 + dt - tau, t0 + dt]``), for a :class:`~estimator.window.Window`
+``(t0, tau, dt)`` (Nagata, Sekikawa and Aoki, Sensors 21(4):1150,
 2021), both divided by ``dt`` so residuals are in units of ``dt`` and
 ``lambda_tv`` weighs one pixel of flow difference against one ``dt`` of
 time-surface mismatch. ``TV`` is :func:`estimator.solvers.tv.tv_norm`.
@@ -62,7 +64,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from estimator.representation import as_event_arrays, time_surfaces
+from estimator.representation import as_event_arrays, as_shape, time_surfaces
 from estimator.solvers.tv import (
     GRADIENT_NORM_SQUARED,
     band_count,
@@ -73,12 +75,12 @@ from estimator.solvers.tv import (
     pyramid_shapes,
     upsample_flow,
 )
+from estimator.window import Window, require_window
 
 __all__ = [
     "DEFAULT_LAMBDA_TV",
     "DenseParams",
     "DenseResult",
-    "check_window",
     "dense_surface_matching_flow",
     "prox_two_abs_linear",
 ]
@@ -209,25 +211,6 @@ class DenseResult:
     flow: np.ndarray
     data_mask: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
-
-
-def check_window(shape: tuple[int, int], t0: float, tau: float, dt: float) -> tuple[int, int]:
-    """Validate a sensor shape and a ``(t0, tau, dt)`` window; return ``(H, W)`` as ints.
-
-    Raises ``ValueError`` unless ``shape`` is two positive sizes, ``t0`` is
-    finite and ``0 < dt < tau`` (both finite, in seconds).
-    """
-    if len(shape) != 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
-        raise ValueError(f"shape must be (height, width) with positive sizes, got {shape!r}")
-    if not math.isfinite(t0):
-        raise ValueError(f"t0 must be a finite time in seconds, got {t0!r}")
-    if not (math.isfinite(tau) and tau > 0):
-        raise ValueError(f"tau must be a positive number of seconds, got {tau!r}")
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-    if dt >= tau:
-        raise ValueError(f"dt must be shorter than tau, got dt={dt!r} >= tau={tau!r}")
-    return int(shape[0]), int(shape[1])
 
 
 # --------------------------------------------------------------------------- proximal map
@@ -609,8 +592,7 @@ def _surface_pyramid(values: np.ndarray, shapes: list[tuple[int, int]], scale: f
 
 
 def dense_surface_matching_flow(
-    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
-    params: DenseParams = DenseParams(),
+    events: Any, shape: tuple[int, int], window: Window, params: DenseParams | None = None,
 ) -> DenseResult:
     """Dense flow from the time surfaces at ``t0`` and ``t0 + dt`` by TV-L1.
 
@@ -621,33 +603,36 @@ def dense_surface_matching_flow(
         in ``(t0 - tau, t0 + dt]`` are used.
     shape : (H, W)
         Sensor size.
-    t0 : float
-        Reference time in seconds.
-    tau : float
-        Time-surface window in seconds, ``> dt``.
-    dt : float
-        Shift of the second surface in seconds, ``> 0``.
-    params : DenseParams
-        Solver parameters (defaults documented in this module).
+    window : Window
+        Reference time ``t0``, time-surface window ``tau`` and shift ``dt``, seconds.
+    params : DenseParams, optional
+        Solver parameters (default ``DenseParams()``, the defaults documented in this module).
 
     Returns
     -------
     DenseResult
-        ``flow`` (H, W, 2) float64 in px per ``dt``; ``data_mask`` (H, W) bool.
+        ``flow`` (H, W, 2) float64 in px per ``dt``; ``data_mask`` (H, W) bool:
+        pixels with an active data term at the last linearisation at full
+        resolution (a subset of the pixels with events in the window).
         Windows with no or a single event give zero flow and an empty mask.
 
     Raises
     ------
     ValueError
-        For a bad shape, ``tau <= 0``, ``dt <= 0``, ``dt >= tau`` or a non-finite ``t0``.
+        For a bad shape.
+    TypeError
+        If ``window`` is not a :class:`~estimator.window.Window` or ``params`` not a :class:`DenseParams`.
     """
-    h, w = check_window(shape, t0, tau, dt)
+    h, w = as_shape(shape)
+    window = require_window(window)
+    if params is None:
+        params = DenseParams()
     if not isinstance(params, DenseParams):
         raise TypeError(f"params must be a DenseParams, got {type(params).__name__}")
     start = time.perf_counter()
     ev = as_event_arrays(events)
-    surface = time_surfaces(ev, (h, w), t0, tau).values / dt
-    shifted = time_surfaces(ev, (h, w), t0 + dt, tau).values / dt
+    surface = time_surfaces(ev, (h, w), t_ref=window.t0, tau=window.tau).values / window.dt
+    shifted = time_surfaces(ev, (h, w), t_ref=window.end, tau=window.tau).values / window.dt
     shapes = pyramid_shapes((h, w), params.n_levels, params.pyramid_scale)
     surfaces = _surface_pyramid(surface, shapes, params.pyramid_scale)
     shifteds = _surface_pyramid(shifted, shapes, params.pyramid_scale)

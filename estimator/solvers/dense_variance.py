@@ -4,8 +4,10 @@ Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
 
     E(u) = -Var(IWE(u)) / Var(IWE(0)) + lambda_tv * TV(u) / (H W),
 
-where ``IWE(u)`` is the image of the events of ``(t0 - tau, t0 + dt]`` warped
-to ``t0`` with each event's own pixel's flow, blurred by ``sigma`` px (the
+where ``IWE(u)`` is the image of the events of ``(t0 - tau, t0 + dt]`` (a
+:class:`~estimator.window.Window`) warped to ``t0`` with each event's own
+pixel's flow, blurred by ``sigma`` px (default
+:data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`; the
 ``"variance"`` loss of :mod:`estimator.losses.registry`, the window of the
 paper's baseline). Dividing by ``Var(IWE(0))`` makes the data term
 independent of the event count: it is minus the flow warp loss
@@ -60,10 +62,11 @@ from typing import Any
 
 import numpy as np
 
+from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.losses.registry import make_loss
-from estimator.losses.variance import DEFAULT_VARIANCE_SIGMA, MIN_EVENTS
-from estimator.representation import select_window
-from estimator.solvers.dense_surface_matching import DenseResult, check_window
+from estimator.losses.variance import MIN_EVENTS
+from estimator.representation import as_shape, select_window
+from estimator.solvers.dense_surface_matching import DenseResult
 from estimator.solvers.patch import (
     DEFAULT_COARSE_STEP,
     DEFAULT_GRID_STEP,
@@ -71,6 +74,7 @@ from estimator.solvers.patch import (
     estimate_patch_flow,
 )
 from estimator.solvers.tv import pyramid_shapes, tv_denoise, tv_norm
+from estimator.window import Window, require_window
 
 __all__ = ["DEFAULT_VARIANCE_LAMBDA_TV", "DenseVarianceParams", "dense_variance_flow"]
 
@@ -130,7 +134,8 @@ class DenseVarianceParams:
     pyramid_scale : float
         Size ratio between levels, in (0, 1).
     sigma : float
-        Blur of the image of warped events, px, ``>= 0``.
+        Blur of the image of warped events, px, ``>= 0`` (default
+        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
     initial : {"global", "zero"}
         Start from the best single flow at the coarsest level, or from zero.
     global_search_radius, global_grid_step : float
@@ -238,8 +243,7 @@ def _proximal_gradient(
 
 
 def dense_variance_flow(
-    events: Any, shape: tuple[int, int], t0: float, tau: float, dt: float,
-    params: DenseVarianceParams = DenseVarianceParams(),
+    events: Any, shape: tuple[int, int], window: Window, params: DenseVarianceParams | None = None,
 ) -> DenseResult:
     """Dense flow maximising the variance of the image of warped events, with TV.
 
@@ -250,14 +254,10 @@ def dense_variance_flow(
         in ``(t0 - tau, t0 + dt]`` are warped to ``t0``.
     shape : (H, W)
         Sensor size.
-    t0 : float
-        Reference time in seconds.
-    tau : float
-        Window in seconds, ``> dt``.
-    dt : float
-        Time unit of the flow in seconds, ``> 0``.
-    params : DenseVarianceParams
-        Solver parameters.
+    window : Window
+        Reference time ``t0``, window ``tau`` and shift ``dt`` (the flow's unit), seconds.
+    params : DenseVarianceParams, optional
+        Solver parameters (default ``DenseVarianceParams()``).
 
     Returns
     -------
@@ -269,13 +269,19 @@ def dense_variance_flow(
     Raises
     ------
     ValueError
-        For a bad shape, ``tau <= 0``, ``dt <= 0``, ``dt >= tau`` or a non-finite ``t0``.
+        For a bad shape.
+    TypeError
+        If ``window`` is not a :class:`~estimator.window.Window` or ``params``
+        not a :class:`DenseVarianceParams`.
     """
-    h, w = check_window(shape, t0, tau, dt)
+    h, w = as_shape(shape)
+    window = require_window(window)
+    if params is None:
+        params = DenseVarianceParams()
     if not isinstance(params, DenseVarianceParams):
         raise TypeError(f"params must be a DenseVarianceParams, got {type(params).__name__}")
     start = time.perf_counter()
-    ev = select_window(events, (h, w), t0 - tau, t0 + dt)
+    ev = select_window(events, (h, w), t_start=window.start, t_end=window.end)
     data_mask = np.zeros((h, w), bool)
     data_mask[ev.y, ev.x] = True
     info: dict[str, Any] = {"n_events": int(ev.t.shape[0])}
@@ -286,7 +292,7 @@ def dense_variance_flow(
     scale = params.pyramid_scale
     shapes = pyramid_shapes((h, w), params.n_levels, scale)
     blocks = _block_index((h, w), shapes, scale)
-    loss = make_loss("variance", ev, (h, w), t0, tau, dt, sigma=params.sigma)
+    loss = make_loss("variance", ev, (h, w), window, sigma=params.sigma)
     zero_value, _ = loss(np.zeros(2))
     norm = -zero_value if zero_value < 0 else 1.0
     start_flow = np.zeros(2)

@@ -117,7 +117,7 @@ def patch_events(events: Any, x0: int, y0: int, x1: int, y1: int) -> Patch:
     -------
     Patch
         The patch's events in its own coordinates, its shape and origin, ready
-        for ``make_loss(name, patch.events, patch.shape, t0, tau, dt)``.
+        for ``make_loss(name, patch.events, patch.shape, window)``.
     """
     bounds = (x0, y0, x1, y1)
     if not all(isinstance(b, (int, np.integer)) for b in bounds) or x1 <= x0 or y1 <= y0:
@@ -152,7 +152,7 @@ def loss_landscape(loss: Loss, u_range: Any, v_range: Any) -> np.ndarray:
 
 
 def estimate_patch_flow(
-    loss: Loss, search_radius: float = DEFAULT_SEARCH_RADIUS, grid_step: float = DEFAULT_GRID_STEP,
+    loss: Loss, *, search_radius: float = DEFAULT_SEARCH_RADIUS, grid_step: float = DEFAULT_GRID_STEP,
     refine: bool = True, coarse_step: float | None = DEFAULT_COARSE_STEP, optimizer: str = "bfgs",
 ) -> PatchResult:
     """One flow for a patch: grid search, then quasi-Newton refinement from the best grid point.
@@ -160,7 +160,9 @@ def estimate_patch_flow(
     Parameters
     ----------
     loss : Loss
-        A loss of a single flow, e.g. from :func:`estimator.losses.make_loss`.
+        A loss of a single flow, e.g. ``make_loss(name, events, shape, window)``
+        (:func:`estimator.losses.make_loss`); it holds the window, so the
+        solver takes no times. The other parameters are keyword only.
     search_radius : float
         Flows in ``[-search_radius, search_radius]^2`` px per dt are searched, ``> 0``.
     grid_step : float

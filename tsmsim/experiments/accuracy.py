@@ -2,9 +2,11 @@
 
 For each scene: simulate up to ``t0 + dt`` (noise-free by default), estimate
 one global flow (grid + quasi-Newton, :mod:`estimator.solvers.patch`) and a
-dense flow with each method, and score them against
-:func:`tsmsim.groundtruth.event_flow_truth` over the pixels with events in
-``(t0 - tau, t0 + dt]`` and valid ground truth.
+dense flow with each method (:func:`estimator.estimate_flow`), and score them
+against :func:`tsmsim.groundtruth.event_flow_truth` over the pixels with
+events in the window ``(t0 - tau, t0 + dt]`` and valid ground truth.
+Outliers are reported at both thresholds of
+:data:`estimator.metrics.OUTLIER_THRESHOLDS_PX_PER_DT` (0.5 and 3 px per dt).
 """
 
 from __future__ import annotations
@@ -14,11 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.defaults import DEFAULT_DT, DEFAULT_TAU
-from estimator.losses import make_loss
-from estimator.metrics import FlowMetrics, evaluate_flow, event_mask
-from estimator.solvers import DENSE_METHODS, dense_flow
-from estimator.solvers.patch import estimate_patch_flow
+from estimator import DENSE_METHODS, FlowMetrics, Window, estimate_flow, evaluate_flow, event_mask
 from tsmsim.events import Events
 from tsmsim.groundtruth import event_flow_truth
 from tsmsim.render.planar import PlanarRenderer
@@ -26,23 +24,35 @@ from tsmsim.scene import load_scene
 from tsmsim.sensor import SensorConfig
 from tsmsim.simulate import simulate_chunks
 
-__all__ = ["AccuracyRow", "Window", "accuracy_rows", "format_rows", "simulate_window"]
+__all__ = ["AccuracyCase", "AccuracyRow", "accuracy_rows", "format_rows", "simulate_case"]
 
 DEFAULT_T0 = 0.05
 """Reference time of the accuracy runs (s): the first with a full 50 ms window."""
 
 
-@dataclass(frozen=True)
-class Window:
-    """The events of one estimation window and the truth they are scored against."""
+@dataclass(frozen=True, eq=False)
+class AccuracyCase:
+    """The events of one estimation window of a scene and the truth they are scored against.
+
+    Attributes
+    ----------
+    scene : str
+        Scene name.
+    events : Events
+        The simulated events up to ``window.end``.
+    window : estimator.Window
+        The estimation window ``(t0, tau, dt)``.
+    truth : (H, W, 2) float64
+        True flow in px over ``(t0, t0 + dt)``, i.e. px per dt.
+    mask : (H, W) bool
+        Pixels with events in the window and valid truth.
+    """
 
     scene: str
     events: Events
-    t0: float
-    tau: float
-    dt: float
-    truth: np.ndarray  # (H, W, 2) px over (t0, t0 + dt)
-    mask: np.ndarray  # (H, W) bool: events in the window and valid truth
+    window: Window
+    truth: np.ndarray
+    mask: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -57,17 +67,31 @@ class AccuracyRow:
     global_flow: tuple[float, float] | None = None
 
 
-def simulate_window(scene_name: str, t0: float = DEFAULT_T0, tau: float = DEFAULT_TAU, dt: float = DEFAULT_DT,
-                    sensor: SensorConfig = SensorConfig(), seed: int = 0) -> Window:
-    """Simulate ``scene_name`` up to ``t0 + dt`` and pair the events with their truth."""
+def simulate_case(scene_name: str, window: Window = Window(DEFAULT_T0), *, sensor: SensorConfig = SensorConfig(),
+                  seed: int = 0) -> AccuracyCase:
+    """Simulate ``scene_name`` up to ``window.end`` and pair the events with their truth.
+
+    Parameters
+    ----------
+    scene_name : str
+        A scene of the catalogue or a TOML file.
+    window : estimator.Window
+        The estimation window (default ``t0`` = :data:`DEFAULT_T0` with the paper's tau and dt);
+        ``(window.start, window.end]`` must lie inside the scene's duration.
+    sensor : SensorConfig
+        The pixel model (default noise-free).
+    seed : int
+        Random seed of the simulation.
+    """
     scene = load_scene(scene_name)
-    if not (0 <= t0 - tau and t0 + dt <= scene.duration):
-        raise ValueError(f"window ({t0 - tau}, {t0 + dt}] s must lie inside the scene's 0..{scene.duration} s")
-    chunks = list(simulate_chunks(scene, sensor, seed=seed, t_end=t0 + dt))
+    if not (0 <= window.start and window.end <= scene.duration):
+        raise ValueError(f"window ({window.start}, {window.end}] s must lie inside the scene's 0..{scene.duration} s")
+    chunks = list(simulate_chunks(scene, sensor, seed=seed, t_end=window.end))
     events = Events.concatenate(chunks, width=scene.camera.width, height=scene.camera.height)
-    truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt, events.latest_times(t0 - tau, t0 + dt))
-    mask = valid & event_mask(events, events.shape, t0 - tau, t0 + dt)
-    return Window(scene.name, events, t0, tau, dt, truth.astype(np.float64), mask)
+    latest = events.latest_times(window.start, window.end)
+    truth, valid = event_flow_truth(PlanarRenderer(scene), window.t0, window.tau, window.dt, latest)
+    mask = valid & event_mask(events, events.shape, t_start=window.start, t_end=window.end)
+    return AccuracyCase(scene.name, events, window, truth.astype(np.float64), mask)
 
 
 def _timed(fn):
@@ -76,31 +100,30 @@ def _timed(fn):
     return out, 1e3 * (time.perf_counter() - start)
 
 
-def accuracy_rows(window: Window, search_radius: float = 3.0) -> list[AccuracyRow]:
-    """Global and dense estimates of ``window`` with every dense method's loss."""
+def accuracy_rows(case: AccuracyCase, search_radius: float = 3.0) -> list[AccuracyRow]:
+    """Global and dense estimates of ``case`` with every dense method's loss."""
     rows = []
-    shape = window.events.shape
+    shape = case.events.shape
     for method in DENSE_METHODS:
-        loss = make_loss(method, window.events, shape, window.t0, window.tau, window.dt)
-        result, ms = _timed(lambda: estimate_patch_flow(loss, search_radius=search_radius))
-        field = np.broadcast_to(result.flow, shape + (2,))
-        rows.append(AccuracyRow(window.scene, method, "global", evaluate_flow(field, window.truth, window.mask), ms,
-                                (float(result.flow[0]), float(result.flow[1]))))
-        dense, ms = _timed(lambda: dense_flow(method, window.events, shape, window.t0, window.tau, window.dt))
-        rows.append(AccuracyRow(window.scene, method, "dense",
-                                evaluate_flow(dense.flow, window.truth, window.mask), ms))
+        result, ms = _timed(lambda: estimate_flow(case.events, shape, case.window, method, dense=False,
+                                                  search_radius=search_radius))
+        u, v = result.info["global_flow"]
+        rows.append(AccuracyRow(case.scene, method, "global", evaluate_flow(result.flow, case.truth, case.mask), ms,
+                                (u, v)))
+        dense, ms = _timed(lambda: estimate_flow(case.events, shape, case.window, method))
+        rows.append(AccuracyRow(case.scene, method, "dense", evaluate_flow(dense.flow, case.truth, case.mask), ms))
     return rows
 
 
 def format_rows(rows: list[AccuracyRow]) -> str:
-    """A plain-text table of :class:`AccuracyRow` s."""
-    lines = [f"{'scene':22s} {'method':17s} {'solver':7s} {'AEE px':>8s} {'outl %':>7s} {'AE deg':>7s} "
-             f"{'pixels':>7s} {'ms':>8s}  global flow"]
+    """A plain-text table of :class:`AccuracyRow` s (outliers at 0.5 and 3 px per dt)."""
+    lines = [f"{'scene':22s} {'method':17s} {'solver':7s} {'AEE px':>8s} {'>0.5px %':>8s} {'>3px %':>7s} "
+             f"{'AE deg':>7s} {'pixels':>7s} {'ms':>8s}  global flow"]
     for r in rows:
         flow = f"({r.global_flow[0]:+.3f}, {r.global_flow[1]:+.3f})" if r.global_flow else ""
         m = r.metrics
-        lines.append(f"{r.scene:22s} {r.method:17s} {r.solver:7s} {m.aee:8.4f} {m.outlier_pct:7.2f} "
-                     f"{m.angular_error_deg:7.2f} {m.n_pixels:7d} {r.milliseconds:8.1f}  {flow}")
+        lines.append(f"{r.scene:22s} {r.method:17s} {r.solver:7s} {m.aee:8.4f} {m.outlier_pct_0_5px:8.2f} "
+                     f"{m.outlier_pct_3px:7.2f} {m.angular_error_deg:7.2f} {m.n_pixels:7d} {r.milliseconds:8.1f}  {flow}")
     return "\n".join(lines)
 
 
@@ -110,7 +133,8 @@ def main(scenes=None) -> None:
                        "rotation", "zoom", "objects", "speed_change", "tilted_plane"]
     rows = []
     for name in names:
-        rows.extend(accuracy_rows(simulate_window(name)))
-    print(f"t0 = {DEFAULT_T0} s, tau = {DEFAULT_TAU * 1e3:g} ms, dt = {DEFAULT_DT * 1e3:g} ms, noise-free, C = 0.2; "
-          "flow in px per dt")
+        rows.extend(accuracy_rows(simulate_case(name)))
+    window = Window(DEFAULT_T0)
+    print(f"t0 = {window.t0} s, tau = {window.tau * 1e3:g} ms, dt = {window.dt * 1e3:g} ms, noise-free, C = 0.2; "
+          "flow and outlier thresholds in px per dt")
     print(format_rows(rows))

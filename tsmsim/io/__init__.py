@@ -16,6 +16,23 @@ half-written file, and a failed write leaves whatever the path held before.
 memory; :func:`write_events` writes a whole :class:`~tsmsim.events.Events`
 at once through it.
 
+No lost files, clear errors:
+
+* :func:`check_output` refuses, before any work, an output that is one of
+  the inputs, exists (without ``force``), is a folder, has a suffix tsmsim
+  does not write, or lies in a folder where no file can be created; the
+  writers turn what the operating system refuses later (a full disk) into
+  the same one-line :class:`OutputError`, and delete their temporary file;
+* :func:`cleanup_on_signals` makes SIGTERM and SIGINT delete the temporary
+  files of every writer still open; a temporary file left by a writer that
+  was killed outright is deleted by the next writer of the same path;
+* a zero-byte input is a ``ValueError`` that says so; a real recording cut
+  inside a record is read up to the cut with a :class:`TruncatedFileWarning`.
+
+:func:`open_ground_truth` reads a file's ground truth one map at a time
+(:mod:`tsmsim.io.ground_truth_file`), :func:`read_ground_truth` all at once.
+Estimated flows have their own files, :mod:`tsmsim.io.flow`.
+
 Examples
 --------
 >>> with EventFileWriter("run.h5", width=346, height=260) as writer:  # doctest: +SKIP
@@ -32,37 +49,26 @@ import json
 import math
 import os
 from pathlib import Path
-from types import ModuleType, TracebackType
+from types import TracebackType
 
 import numpy as np
 
 from tsmsim.events import COORD_DTYPE, Events
 from tsmsim.groundtruth import GroundTruth
-from tsmsim.io import hdf5, npz, recordings, text
-from tsmsim.io._atomic import AtomicTarget
+from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals
+from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
+from tsmsim.io._formats import FORMATS, WRITABLE_SUFFIXES, format_of
+from tsmsim.io._output import check_output
+from tsmsim.io.flow import FlowFile, read_flow, write_flow
+from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, open_ground_truth
 
 __all__ = [
-    "FORMATS", "EventFileWriter", "read_events", "read_ground_truth", "read_metadata",
-    "read_scene_toml", "write_events",
+    "FORMATS", "EventFileWriter", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
+    "TruncatedFileWarning", "check_output", "cleanup_on_signals", "open_ground_truth", "read_events",
+    "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_events", "write_flow",
 ]
 
-FORMATS: dict[str, ModuleType] = {
-    ".h5": hdf5, ".hdf5": hdf5, ".npz": npz, ".txt": text,
-    **{suffix: recordings for suffix in recordings.SUFFIXES},
-}
-"""File suffix -> format module (the real-sensor formats of :mod:`tsmsim.io.recordings` are read-only)."""
-
 _MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
-
-
-def _format_of(path: str | os.PathLike) -> ModuleType:
-    suffix = Path(path).suffix.lower()
-    try:
-        return FORMATS[suffix]
-    except KeyError:
-        raise ValueError(
-            f"unknown event file suffix {suffix!r} in {os.fspath(path)!r}; known suffixes: {', '.join(FORMATS)}"
-        ) from None
 
 
 def _events_only_error(path: Path, what: str) -> ValueError:
@@ -130,14 +136,21 @@ class EventFileWriter:
     ValueError
         Unknown suffix, bad sensor size, metadata that JSON does not
         round-trip, or a scene/metadata for a ``.txt`` file.
+    OutputError
+        A read-only format (``.es``, ...), ``path`` is a folder or its
+        folder does not exist, or the operating system refuses the file
+        (no permission, read-only file system, full disk), here or later in
+        :meth:`append`, :meth:`write_ground_truth` or :meth:`close`: one
+        line naming ``path``; the temporary file is deleted and the writer
+        closed.
     """
 
     def __init__(self, path: str | os.PathLike, *, width: int, height: int,
                  scene_toml: str | None = None, metadata: dict | None = None) -> None:
-        self._format = _format_of(path)
+        self._format = format_of(path)
         if getattr(self._format, "READ_ONLY", False):
-            raise ValueError(f"{os.fspath(path)!r}: {Path(path).suffix} files can be read but not written; "
-                             f"write .h5, .npz or .txt")
+            raise OutputError(f"{os.fspath(path)!r}: {Path(path).suffix} files can be read but not written; "
+                              f"write one of {', '.join(WRITABLE_SUFFIXES)}")
         for name, side in (("width", width), ("height", height)):
             if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= _MAX_SENSOR_SIDE:
                 raise ValueError(f"{name} must be an integer in 1..{_MAX_SENSOR_SIDE}, got {side!r}")
@@ -151,6 +164,9 @@ class EventFileWriter:
         self._target = AtomicTarget(path)
         try:
             self._sink = self._format.Sink(self._target.temp, self.width, self.height, scene_toml, metadata_json)
+        except OSError as err:
+            self._target.discard()
+            raise output_error(self._target.final, err) from None
         except BaseException:
             self._target.discard()
             raise
@@ -171,6 +187,16 @@ class EventFileWriter:
     def _require_open(self) -> None:
         if not self._open:
             raise ValueError(f"the writer for {self.path} is already closed")
+
+    def _refused(self, err: OSError) -> OutputError:
+        """Close and delete the temporary file after the OS refused a write; the error to raise."""
+        self._open = False
+        try:
+            self._sink.abort()
+        except Exception:  # the file is broken already; what counts is the first error
+            pass
+        self._target.discard()
+        return output_error(self.path, err)
 
     def append(self, events: Events) -> None:
         """Append a chunk of events, later than (or at the time of) the last one.
@@ -207,7 +233,10 @@ class EventFileWriter:
                 f"chunks must come in time order: this chunk starts at t={events.t[0]!r} s, "
                 f"before the last event already appended to {self.path} at t={self._last_t!r} s"
             )
-        self._sink.append(events)
+        try:
+            self._sink.append(events)
+        except OSError as err:
+            raise self._refused(err) from None
         self._last_t = float(events.t[-1])
         self._n_events += len(events)
 
@@ -236,20 +265,29 @@ class EventFileWriter:
                     f"ground truth {name} images are {image_shape} (H, W), the sensor of {self.path} "
                     f"is {(self.height, self.width)}"
                 )
-        self._sink.write_ground_truth(ground_truth)
+        try:
+            self._sink.write_ground_truth(ground_truth)
+        except OSError as err:
+            raise self._refused(err) from None
 
     def close(self) -> Path:
         """Complete the file and rename it to :attr:`path`; return that path.
 
-        If completing fails, the temporary file is deleted and the error raised.
+        If completing fails, the temporary file is deleted and the error
+        raised (an :class:`OutputError` when the operating system refuses).
         """
         self._require_open()
-        self._open = False
         try:
             self._sink.finish()
-            return self._target.commit()
+        except OSError as err:
+            raise self._refused(err) from None
         except BaseException:
-            self._sink.abort()
+            self.abort()
+            raise
+        self._open = False
+        try:
+            return self._target.commit()  # deletes the temporary file when the OS refuses
+        except BaseException:
             self._target.discard()
             raise
 
@@ -303,10 +341,13 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
     ValueError
         Unknown suffix, ground truth/scene/metadata for ``.txt``, or invalid
         events (see :meth:`EventFileWriter.append`).
+    OutputError
+        The path cannot be written (see :class:`EventFileWriter`); nothing
+        is left behind.
     """
     if not isinstance(events, Events):
         raise TypeError(f"events must be an Events, got {type(events).__name__}")
-    if ground_truth is not None and _format_of(path).EVENTS_ONLY:
+    if ground_truth is not None and format_of(path).EVENTS_ONLY:
         raise _events_only_error(Path(path), "ground truth")
     with EventFileWriter(path, width=events.width, height=events.height, scene_toml=scene_toml,
                          metadata=metadata) as writer:
@@ -337,12 +378,21 @@ def read_events(path: str | os.PathLike) -> Events:
 
     Raises
     ------
+    FileNotFoundError
+        If ``path`` does not exist.
     ValueError
-        Unknown suffix, or a file of the wrong layout (names the file and
-        the missing key or bad value).
+        Unknown suffix, an empty (0-byte) file, a file cut inside its header,
+        or a file of the wrong layout (names the file and the missing key or
+        bad value).
+
+    Warns
+    -----
+    TruncatedFileWarning
+        A real recording that ends inside an event record: the events before
+        the cut are returned, and the warning says how many.
     """
     path = Path(path)
-    x, y, t, p, width, height = _format_of(path).read_event_arrays(path)
+    x, y, t, p, width, height = format_of(path).read_event_arrays(path)
     _check_range(path, "x", x, 0, width - 1)
     _check_range(path, "y", y, 0, height - 1)
     if p.size and not np.all((p == 1) | (p == -1)):
@@ -356,7 +406,7 @@ def read_events(path: str | os.PathLike) -> Events:
 def read_ground_truth(path: str | os.PathLike) -> GroundTruth | None:
     """The ground truth stored in a file, or None (always None for ``.txt``)."""
     path = Path(path)
-    arrays = _format_of(path).read_ground_truth_arrays(path)
+    arrays = format_of(path).read_ground_truth_arrays(path)
     if arrays is None:
         return None
     try:
@@ -368,13 +418,13 @@ def read_ground_truth(path: str | os.PathLike) -> GroundTruth | None:
 def read_scene_toml(path: str | os.PathLike) -> str | None:
     """The scene's TOML text stored in a file, or None (always None for ``.txt``)."""
     path = Path(path)
-    return _format_of(path).read_scene_toml(path)
+    return format_of(path).read_scene_toml(path)
 
 
 def read_metadata(path: str | os.PathLike) -> dict:
     """The metadata dict stored in a file; empty when there is none."""
     path = Path(path)
-    encoded = _format_of(path).read_metadata_json(path)
+    encoded = format_of(path).read_metadata_json(path)
     if encoded is None:
         return {}
     try:

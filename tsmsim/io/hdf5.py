@@ -37,10 +37,12 @@ import numpy as np
 from tsmsim import __version__
 from tsmsim.events import Events
 from tsmsim.groundtruth import GroundTruth
+from tsmsim.io._errors import require_content
 
 __all__ = [
     "DSEC_SENSOR_SIZE", "EVENT_CHUNK", "EVENTS_ONLY", "FORMAT_VERSION", "Sink",
-    "read_event_arrays", "read_ground_truth_arrays", "read_metadata_json", "read_scene_toml",
+    "GroundTruthFrames", "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays",
+    "read_metadata_json", "read_scene_toml",
 ]
 
 FORMAT_NAME = "tsmsim-events"
@@ -236,6 +238,7 @@ class Sink:
 
 
 def _open(path: Path) -> h5py.File:
+    require_content(path, "an HDF5 superblock")
     try:
         return h5py.File(path, "r")
     except FileNotFoundError:
@@ -301,6 +304,58 @@ def read_ground_truth_arrays(path: Path) -> dict[str, np.ndarray] | None:
             return None
         expected = "flow/ with " + ", ".join(_GT_ATTRS)
         return {name: _dataset(file, f"flow/{name}", path, expected)[()] for name in _GT_ATTRS}
+
+
+class GroundTruthFrames:
+    """The ground truth of an open tsmsim HDF5 file, read one slice of maps at a time.
+
+    Used by :class:`tsmsim.io.GroundTruthFile`, which validates the layout
+    and reads ``flow/times`` and ``flow/intervals`` whole; every image stack
+    is sliced along its first axis (stored one map per chunk, so a slice
+    decompresses only the maps it needs).
+    """
+
+    def __init__(self, file: h5py.File, path: Path) -> None:
+        self._file = file
+        self._path = path
+        expected = "flow/ with " + ", ".join(_GT_ATTRS)
+        self._datasets = {name: _dataset(file, f"flow/{name}", path, expected) for name in _GT_ATTRS}
+        self.layout = {name: (dataset.shape, dataset.dtype) for name, dataset in self._datasets.items()}
+
+    @staticmethod
+    def key(name: str) -> str:
+        """Where the field ``name`` lives in the file, for messages."""
+        return f"flow/{name}"
+
+    def read(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows ``start`` to ``stop`` (exclusive) of the dataset ``flow/<name>``."""
+        try:
+            return self._datasets[name][start:stop]
+        except OSError as err:  # a damaged chunk, a filter that is not installed
+            raise ValueError(f"{self._path}: '{self.key(name)}' cannot be read: {err}") from None
+
+    def blocks(self, name: str, size: int):
+        """The image stack ``name`` in consecutive slices of ``size`` maps."""
+        n = self.layout[name][0][0]
+        for start in range(0, n, size):
+            yield self.read(name, start, min(start + size, n))
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def open_ground_truth_frames(path: Path) -> GroundTruthFrames | None:
+    """The file's ground truth for reading map by map (the file stays open), or None without one."""
+    file = _open(path)
+    try:
+        _check_version(file, path)
+        if "flow" not in file:
+            file.close()
+            return None
+        return GroundTruthFrames(file, path)
+    except BaseException:
+        file.close()
+        raise
 
 
 def read_scene_toml(path: Path) -> str | None:

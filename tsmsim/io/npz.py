@@ -24,6 +24,7 @@ import dataclasses
 import shutil
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import BinaryIO
 
@@ -31,10 +32,12 @@ import numpy as np
 
 from tsmsim.events import Events
 from tsmsim.groundtruth import GroundTruth
+from tsmsim.io._errors import require_content
 
 __all__ = [
     "EVENTS_ONLY", "FORMAT_VERSION", "Sink",
-    "read_event_arrays", "read_ground_truth_arrays", "read_metadata_json", "read_scene_toml",
+    "GroundTruthFrames", "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays",
+    "read_metadata_json", "read_scene_toml",
 ]
 
 FORMAT_VERSION = 1
@@ -153,11 +156,12 @@ class Sink:
 
 
 def _open(path: Path) -> np.lib.npyio.NpzFile:
+    require_content(path, "a zip archive's directory")
     try:
         archive = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile) as err:
         raise ValueError(f"{path} is not a readable .npz file: {err}") from None
     if not isinstance(archive, np.lib.npyio.NpzFile):
         raise ValueError(f"{path} holds a single array, not an .npz archive of event arrays")
@@ -192,6 +196,130 @@ def read_ground_truth_arrays(path: Path) -> dict[str, np.ndarray] | None:
             return None
         expected = "ground truth arrays " + ", ".join(GT_PREFIX + name for name in _GT_FIELDS)
         return {name: _get(archive, GT_PREFIX + name, path, expected) for name in _GT_FIELDS}
+
+
+_NPY_HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+
+
+class GroundTruthFrames:
+    """The ground truth of an ``.npz`` file, streamed from the zip one block of maps at a time.
+
+    Used by :class:`tsmsim.io.GroundTruthFile`, which validates the layout.
+    Each ``gt_*`` member is a ``.npy`` array, deflate-compressed as a whole:
+    its header gives shape and dtype, and map ``k`` starts ``k`` map sizes
+    after it in the decompressed stream. :meth:`blocks` decompresses a
+    member once from start to end; :meth:`read` decompresses up to the maps
+    it returns (a deflate stream cannot be entered in the middle), so late
+    maps cost more than early ones.
+    """
+
+    def __init__(self, archive: zipfile.ZipFile, path: Path) -> None:
+        self._zip = archive
+        self._path = path
+        self._members: dict[str, tuple[zipfile.ZipInfo, int]] = {}
+        self.layout: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+        expected = "ground truth arrays " + ", ".join(GT_PREFIX + name for name in _GT_FIELDS)
+        for name in _GT_FIELDS:
+            try:
+                info = archive.getinfo(f"{self.key(name)}.npy")
+            except KeyError:
+                raise ValueError(f"{path} has no array '{self.key(name)}': expected {expected}") from None
+            with self._open_member(info) as member:
+                self.layout[name] = self._header(member, name)
+                self._members[name] = (info, member.tell())
+
+    @staticmethod
+    def key(name: str) -> str:
+        """The npz key of the field ``name``, for messages."""
+        return GT_PREFIX + name
+
+    def _open_member(self, info: zipfile.ZipInfo):
+        try:
+            return self._zip.open(info)
+        except (OSError, zipfile.BadZipFile, NotImplementedError) as err:
+            raise ValueError(f"{self._path}: member {info.filename!r} cannot be read: {err}") from None
+
+    def _header(self, member, name: str) -> tuple[tuple[int, ...], np.dtype]:
+        where = f"{self._path}: array '{self.key(name)}'"
+        try:
+            version = np.lib.format.read_magic(member)
+            shape, fortran_order, dtype = _NPY_HEADER_READERS[version](member)
+        except KeyError:
+            raise ValueError(f"{where} is .npy version {version}; expected 1.0 or 2.0") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ValueError(f"{where} is not a readable .npy array: {err}") from None
+        if dtype.hasobject:
+            raise ValueError(f"{where} holds Python objects ({dtype}); expected numbers or bools")
+        if fortran_order and len(shape) > 1:
+            raise ValueError(f"{where} is stored in Fortran order; expected C order (as numpy writes by default)")
+        return tuple(shape), dtype
+
+    def _seek(self, member, name: str, offset: int) -> None:
+        try:
+            member.seek(offset)  # forward through the deflate stream, in bounded steps
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ValueError(f"{self._path}: array '{self.key(name)}' is damaged: {err}") from None
+
+    def _rows(self, member, name: str, count: int) -> np.ndarray:
+        shape, dtype = self.layout[name]
+        buffer = bytearray(count * int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize)
+        view, done = memoryview(buffer), 0
+        try:
+            while done < len(buffer):
+                got = member.readinto(view[done:])
+                if not got:
+                    raise EOFError(f"{len(buffer) - done} bytes missing")
+                done += got
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ValueError(f"{self._path}: array '{self.key(name)}' is damaged or cut short: {err}") from None
+        return np.frombuffer(buffer, dtype).reshape((count,) + shape[1:])
+
+    def read(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows ``start`` to ``stop`` (exclusive) of the array ``name``."""
+        shape, dtype = self.layout[name]
+        info, offset = self._members[name]
+        row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+        with self._open_member(info) as member:
+            self._seek(member, name, offset + start * row_bytes)
+            return self._rows(member, name, stop - start)
+
+    def blocks(self, name: str, size: int):
+        """The array ``name`` in consecutive blocks of ``size`` rows, decompressed once."""
+        info, offset = self._members[name]
+        n = self.layout[name][0][0]
+        with self._open_member(info) as member:
+            self._seek(member, name, offset)
+            for start in range(0, n, size):
+                yield self._rows(member, name, min(size, n - start))
+
+    def close(self) -> None:
+        self._zip.close()
+
+
+def open_ground_truth_frames(path: Path) -> GroundTruthFrames | None:
+    """The file's ground truth for streaming map by map (the file stays open), or None without one."""
+    require_content(path, "a zip archive's directory")
+    try:
+        archive = zipfile.ZipFile(path)
+    except FileNotFoundError:
+        raise
+    except (OSError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path} is not a readable .npz file: {err}") from None
+    try:
+        names = archive.namelist()
+        if "format_version.npy" in names:
+            with archive.open("format_version.npy") as member:
+                version = int(np.lib.format.read_array(member, allow_pickle=False))
+            if version > FORMAT_VERSION:
+                raise ValueError(f"{path} has format_version {version}; this tsmsim reads versions up to "
+                                 f"{FORMAT_VERSION}")
+        if not any(name.startswith(GT_PREFIX) for name in names):
+            archive.close()
+            return None
+        return GroundTruthFrames(archive, path)
+    except BaseException:
+        archive.close()
+        raise
 
 
 def read_scene_toml(path: Path) -> str | None:

@@ -21,10 +21,12 @@ from typing import TextIO
 import numpy as np
 
 from tsmsim.events import Events
+from tsmsim.io._errors import require_content
 
 __all__ = [
     "EVENTS_ONLY", "FORMAT_VERSION", "Sink",
-    "read_event_arrays", "read_ground_truth_arrays", "read_metadata_json", "read_scene_toml",
+    "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays", "read_metadata_json",
+    "read_scene_toml",
 ]
 
 FORMAT_VERSION = 1
@@ -72,6 +74,7 @@ class Sink:
 
 
 def _read_header(handle: TextIO, path: Path) -> re.Match:
+    require_content(path, "its header line")
     try:
         header = handle.readline()
     except UnicodeDecodeError:
@@ -116,6 +119,11 @@ def _events_only(path: Path) -> None:
 
 
 def read_ground_truth_arrays(path: Path) -> None:
+    """None: text files hold no ground truth (the header is still checked)."""
+    _events_only(path)
+
+
+def open_ground_truth_frames(path: Path) -> None:
     """None: text files hold no ground truth (the header is still checked)."""
     _events_only(path)
 

@@ -233,7 +233,7 @@ class PlanarRenderer:
         """Linear intensity image ``(H, W)`` float32 at time ``t`` (s)."""
         buf = np.zeros(self._buffer_shape, np.float32)
         for layer, intensity, alpha, has_alpha, _ in self._layers:
-            hinv = np.linalg.inv(layer.motion.homography(float(t)))
+            hinv = layer.motion.inverse_homography(float(t))
             _composite(buf, intensity, alpha, has_alpha, hinv, _BORDER_CODES[layer.border], self.supersampling)
         if self.supersampling == 1:
             return buf
@@ -252,7 +252,7 @@ class PlanarRenderer:
         lowest = np.empty((len(self._layers), h, w), np.float32)
         highest = np.empty_like(lowest)
         for k, (layer, _, _, has_alpha, cover) in enumerate(self._layers):
-            hinv = np.linalg.inv(layer.motion.homography(float(t)))
+            hinv = layer.motion.inverse_homography(float(t))
             _coverage_range(lowest[k], highest[k], cover, not has_alpha, hinv, _BORDER_CODES[layer.border],
                             self.supersampling)
         return lowest, highest

@@ -1,6 +1,25 @@
-"""Scenes: cameras, layers, textures, motions and the TOML loader."""
+"""Scenes: cameras, layers, textures, motions, the TOML loader and the catalogue."""
 
-from tsmsim.scene.loader import SceneError, available_scenes, load_scene, scene_from_dict
+from tsmsim.scene.loader import (
+    SceneError,
+    available_scenes,
+    catalogue_toml,
+    load_scene,
+    scene_from_dict,
+    scene_from_stored,
+    texture_manifest,
+)
 from tsmsim.scene.scene import Camera, Layer, Scene
 
-__all__ = ["Camera", "Layer", "Scene", "SceneError", "available_scenes", "load_scene", "scene_from_dict"]
+__all__ = [
+    "Camera",
+    "Layer",
+    "Scene",
+    "SceneError",
+    "available_scenes",
+    "catalogue_toml",
+    "load_scene",
+    "scene_from_dict",
+    "scene_from_stored",
+    "texture_manifest",
+]

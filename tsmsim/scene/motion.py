@@ -106,6 +106,27 @@ class Motion:
     def homography_derivative(self, t: float) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def inverse_homography(self, t: float) -> np.ndarray:
+        """``H(t)^-1`` (3x3), mapping image to texture coordinates at ``t`` (s).
+
+        Raises
+        ------
+        ValueError
+            ``H(t)`` is not invertible at ``t`` (named in the message): a
+            camera that lies in the plane it looks at, or a texture scaled to
+            nothing. Scenes from the loader are checked for this over their
+            duration; this catches times outside it and scenes built in code.
+        """
+        with np.errstate(all="ignore"):
+            try:
+                inverse = np.linalg.inv(self.homography(t))
+            except np.linalg.LinAlgError:
+                inverse = None
+        if inverse is None or not np.all(np.isfinite(inverse)):
+            raise ValueError(f"{type(self).__name__}: the homography is singular at t = {t:.6g} s (a camera "
+                             f"that lies in the plane it looks at, or a texture scaled to nothing)")
+        return inverse
+
 
 @dataclass(frozen=True)
 class AffineMotion(Motion):
@@ -307,6 +328,17 @@ class PlaneMotion(Motion):
         uc, vc = (w - 1) / 2.0, (h - 1) / 2.0
         centre = np.array([0.0, 0.0, self.depth])
         return np.column_stack([e1, e2, centre - uc * e1 - vc * e2])
+
+    def camera_distance(self, t: float) -> float:
+        """Signed distance in metres from the camera centre to the plane at ``t`` (s).
+
+        Positive on the side of the plane that the camera sees from the
+        identity pose (the plane's front). The homography is singular where
+        it is 0: the camera lies in the plane.
+        """
+        _, c = self.camera.pose(t)
+        normal = Rotation.from_rotvec(self.plane_rotation).as_matrix()[:, 2]
+        return float(normal @ (np.array([0.0, 0.0, self.depth]) - c))
 
     def homography(self, t: float) -> np.ndarray:
         rot, c = self.camera.pose(t)

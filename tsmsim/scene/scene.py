@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from numbers import Integral, Real
 
 from tsmsim.scene.motion import Intrinsics, Motion
 from tsmsim.scene.texture import Texture
 
-__all__ = ["BORDER_MODES", "Camera", "Layer", "Scene"]
+__all__ = ["BORDER_MODES", "MAX_CAMERA_SIDE", "Camera", "Layer", "Scene"]
+
+MAX_CAMERA_SIDE = 8192
+"""Largest camera width or height, px: one float32 frame of 8192 x 8192 is
+256 MiB, and the simulator holds a few frames and flow maps of that size."""
 
 BORDER_MODES = ("transparent", "reflect", "repeat", "clamp")
 """How a layer is sampled outside its texture: not at all (a sprite), mirrored,
@@ -16,7 +22,8 @@ tiled, or by repeating the edge texel."""
 
 @dataclass(frozen=True)
 class Camera:
-    """A pinhole sensor of ``width`` x ``height`` pixels.
+    """A pinhole sensor of ``width`` x ``height`` pixels (integers in
+    ``1 .. MAX_CAMERA_SIDE``).
 
     ``focal`` (px) defaults to the width; the principal point defaults to the
     image centre ``((width - 1) / 2, (height - 1) / 2)`` in pixel-centre
@@ -30,10 +37,18 @@ class Camera:
     cy: float | None = None
 
     def __post_init__(self) -> None:
-        if int(self.width) < 1 or int(self.height) < 1:
-            raise ValueError(f"camera size must be positive, got {self.width}x{self.height}")
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Integral) or not 1 <= value <= MAX_CAMERA_SIDE:
+                raise ValueError(f"camera.{name} must be an integer in 1 .. {MAX_CAMERA_SIDE} px "
+                                 f"(MAX_CAMERA_SIDE), got {value!r}")
+        for name in ("focal", "cx", "cy"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, Real)
+                                      or not math.isfinite(value)):
+                raise ValueError(f"camera.{name} must be a finite number of px or None, got {value!r}")
         if self.focal is not None and not self.focal > 0:
-            raise ValueError(f"camera focal length must be > 0 px, got {self.focal}")
+            raise ValueError(f"camera.focal must be > 0 px, got {self.focal!r}")
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -1,0 +1,265 @@
+"""Flow files: an estimated dense flow with its window, method and solver facts, as ``.npz``.
+
+Keys (``.npy`` members of a deflate-compressed zip, readable with ``np.load``)::
+
+    format          ()        str      "tsmsim-flow"
+    format_version  ()        int64    1
+    flow            (H, W, 2) float64  px per dt over (t0, t0 + dt], [..., 0] along x
+    velocity        (H, W, 2) float32  px/s, flow / dt (for plain numpy users; not read back)
+    data_mask       (H, W)    bool     True where the events gave the solver data
+    t0, tau, dt     ()        float64  the window, s
+    method          ()        str      the estimator ("surface_matching", "variance", ...)
+    info_json       ()        str      the solver's facts as JSON
+
+Files are written atomically (a temporary name, then a rename) and read
+back exactly: every array bit for bit, ``info`` as JSON gives it back (tuples
+become lists, numpy scalars Python numbers). Files of the first ``tsmsim
+estimate``, which stored ``flow`` as float32 and no ``format_version``, are
+read too.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tsmsim.io._atomic import AtomicTarget
+from tsmsim.io._errors import output_error, require_content
+
+__all__ = ["FLOW_FORMAT", "FLOW_FORMAT_VERSION", "FLOW_SUFFIXES", "FlowFile", "read_flow", "write_flow"]
+
+FLOW_FORMAT = "tsmsim-flow"
+"""Value of the key ``format`` that marks a tsmsim flow file."""
+
+FLOW_FORMAT_VERSION = 1
+"""Layout version written under ``format_version``; files without the key are version 1."""
+
+FLOW_SUFFIXES = (".npz",)
+"""Suffixes of flow files (for :func:`tsmsim.io.check_output`)."""
+
+_ARRAY_KEYS = ("flow", "data_mask")
+_SCALAR_KEYS = ("t0", "tau", "dt", "method", "info_json")
+
+
+def _json_value(value: Any) -> Any:
+    """numpy scalars and arrays as the Python values JSON stores; anything else is refused."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} {value!r} is not JSON-serialisable")
+
+
+@dataclass(frozen=True, eq=False)
+class FlowFile:
+    """An estimated flow, validated on construction.
+
+    Parameters
+    ----------
+    flow : (H, W, 2) array_like of float
+        Flow in px per ``dt`` over ``(t0, t0 + dt]``, ``[..., 0]`` along x;
+        stored as float64.
+    data_mask : (H, W) array_like of bool
+        True where the events gave the solver data.
+    t0 : float
+        Reference time in seconds, finite.
+    tau : float
+        Time-surface window in seconds, ``> 0``.
+    dt : float
+        Shift of the second surface in seconds, ``0 < dt < tau``: the unit of ``flow``.
+    method : str
+        The estimator's name, not empty.
+    info : dict
+        Facts from the solver (iterations, timings, ...), stored as JSON:
+        numbers, strings, lists, dicts, numpy scalars and arrays.
+
+    Raises
+    ------
+    ValueError
+        A shape, dtype or value outside the above; the message names the
+        field and what was expected.
+    """
+
+    flow: np.ndarray
+    data_mask: np.ndarray
+    t0: float
+    tau: float
+    dt: float
+    method: str
+    info: dict
+
+    def __post_init__(self) -> None:
+        flow = np.asarray(self.flow)
+        if flow.dtype.kind not in "fiu" or flow.ndim != 3 or flow.shape[2] != 2:
+            raise ValueError(f"flow must be a float array of shape (H, W, 2) in px per dt, "
+                             f"got {flow.dtype} of shape {flow.shape}")
+        mask = np.asarray(self.data_mask)
+        if mask.dtype != bool or mask.shape != flow.shape[:2]:
+            raise ValueError(f"data_mask must be a bool array of shape {flow.shape[:2]} (H, W of the flow), "
+                             f"got {mask.dtype} of shape {mask.shape}")
+        times = {}
+        for name in ("t0", "tau", "dt"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number of seconds, got {value!r}")
+            times[name] = float(value)
+        if not 0 < times["dt"] < times["tau"]:
+            raise ValueError(f"the window must have 0 < dt < tau, got dt={times['dt']!r} s, tau={times['tau']!r} s")
+        if not isinstance(self.method, str) or not self.method:
+            raise ValueError(f"method must be the estimator's name (a non-empty str), got {self.method!r}")
+        if not isinstance(self.info, dict):
+            raise ValueError(f"info must be a dict, got {type(self.info).__name__}")
+        object.__setattr__(self, "flow", flow.astype(np.float64))
+        object.__setattr__(self, "data_mask", mask)
+        for name, value in times.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The flow in px/s, ``flow / dt``, (H, W, 2) float64."""
+        from estimator.units import to_velocity
+
+        return to_velocity(self.flow, self.dt)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, FlowFile):
+            return NotImplemented
+        return (np.array_equal(self.flow, other.flow, equal_nan=True)
+                and np.array_equal(self.data_mask, other.data_mask)
+                and (self.t0, self.tau, self.dt, self.method, self.info)
+                == (other.t0, other.tau, other.dt, other.method, other.info))
+
+
+def write_flow(path: str | os.PathLike, result: FlowFile) -> Path:
+    """Write a :class:`FlowFile` as ``.npz``, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The output file; its suffix must be ``.npz``.
+    result : FlowFile
+        The flow to store.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    ValueError
+        Another suffix, or an ``info`` that JSON cannot store.
+    OutputError
+        ``path`` is a folder, its folder does not exist, or the operating
+        system refuses the file (one line naming ``path``; no temporary file
+        is left).
+    """
+    path = Path(path)
+    if not isinstance(result, FlowFile):
+        raise TypeError(f"write_flow takes a FlowFile, got {type(result).__name__}")
+    if path.suffix.lower() not in FLOW_SUFFIXES:
+        raise ValueError(f"cannot write {path}: a flow file is {', '.join(FLOW_SUFFIXES)}, got {path.suffix!r}")
+    try:
+        info_json = json.dumps(result.info, default=_json_value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"cannot write {path}: info must be JSON-serialisable: {err}") from None
+    with np.errstate(over="ignore"):  # a velocity beyond float32 is stored as inf; flow is exact anyway
+        velocity = result.velocity.astype(np.float32)
+    target = AtomicTarget(path)
+    try:
+        with open(target.temp, "wb") as handle:
+            np.savez_compressed(
+                handle, format=np.str_(FLOW_FORMAT), format_version=np.int64(FLOW_FORMAT_VERSION),
+                flow=result.flow, velocity=velocity, data_mask=result.data_mask,
+                t0=np.float64(result.t0), tau=np.float64(result.tau), dt=np.float64(result.dt),
+                method=np.str_(result.method), info_json=np.str_(info_json),
+            )
+    except OSError as err:
+        target.discard()
+        raise output_error(path, err) from None
+    except BaseException:
+        target.discard()
+        raise
+    return target.commit()
+
+
+def _member(archive: np.lib.npyio.NpzFile, key: str, path: Path) -> np.ndarray:
+    if key not in archive.files:
+        raise ValueError(f"{path}: not a complete tsmsim flow file: no key '{key}' "
+                         f"(expected {', '.join(_ARRAY_KEYS + _SCALAR_KEYS)})")
+    try:
+        return archive[key]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:  # a damaged member
+        raise ValueError(f"{path}: key '{key}' cannot be read: {err}") from None
+
+
+def _scalar(archive: np.lib.npyio.NpzFile, key: str, path: Path, kind: str) -> Any:
+    value = _member(archive, key, path)
+    if value.shape != () or value.dtype.kind not in kind:
+        expected = "a number" if kind == "fiu" else "a string"
+        raise ValueError(f"{path}: key '{key}' must be {expected} (a 0-d array), "
+                         f"got {value.dtype} of shape {value.shape}")
+    return value.item()
+
+
+def read_flow(path: str | os.PathLike) -> FlowFile:
+    """Read a flow written by :func:`write_flow` (``tsmsim estimate``).
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.npz`` flow file.
+
+    Returns
+    -------
+    FlowFile
+        As written: ``flow`` and ``data_mask`` bit for bit.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        One line naming ``path``: an empty file, not a zip archive, not a
+        tsmsim flow file, a newer ``format_version``, or a key missing or of
+        the wrong shape or dtype (the key is named).
+    """
+    path = Path(path)
+    require_content(path, "a zip archive's directory")
+    if not path.is_dir() and path.exists() and not zipfile.is_zipfile(path):
+        raise ValueError(f"{path} is not a flow file: expected a .npz (zip) archive written by tsmsim estimate")
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path} is not a readable flow file: {err}") from None
+    with archive:
+        if "format" not in archive.files or str(_member(archive, "format", path)) != FLOW_FORMAT:
+            raise ValueError(f"{path}: not a tsmsim flow file (expected the key 'format' = {FLOW_FORMAT!r})")
+        version = _scalar(archive, "format_version", path, "iu") if "format_version" in archive.files else 1
+        if version > FLOW_FORMAT_VERSION:
+            raise ValueError(f"{path} has format_version {version}; this tsmsim reads versions up to "
+                             f"{FLOW_FORMAT_VERSION}")
+        flow, data_mask = (_member(archive, key, path) for key in _ARRAY_KEYS)
+        if flow.dtype.kind != "f":
+            raise ValueError(f"{path}: key 'flow' must be float (px per dt), got {flow.dtype}")
+        t0, tau, dt = (_scalar(archive, key, path, "fiu") for key in ("t0", "tau", "dt"))
+        method, info_json = (_scalar(archive, key, path, "U") for key in ("method", "info_json"))
+    try:
+        info = json.loads(info_json)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: key 'info_json' is not valid JSON: {err}") from None
+    try:
+        return FlowFile(flow, data_mask, t0, tau, dt, method, info)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
