@@ -316,3 +316,34 @@ def test_info_and_preview_read_the_ground_truth_one_map_at_a_time(tmp_path):
     peak_mb = int(done.stderr.split("peak")[-1])
     assert peak_mb < 300, f"info and preview peaked at {peak_mb} MB"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ------------------------------------------------------------ scenes with file textures
+def test_a_file_texture_is_found_again_from_any_folder(tmp_path, monkeypatch, capsys):
+    import cv2
+
+    scenes, runs, elsewhere = (tmp_path / name for name in ("scenes", "runs", "elsewhere"))
+    for folder in (scenes, runs, elsewhere):
+        folder.mkdir()
+    texture = (np.indices((40, 40)).sum(axis=0) % 16 < 8).astype(np.uint8) * 200 + 20
+    assert cv2.imwrite(str(scenes / "stripes.png"), texture)
+    (scenes / "own.toml").write_text(
+        'duration = 0.04\n[camera]\nwidth = 64\nheight = 48\n'
+        '[background]\ntexture = { kind = "uniform", width = 8, height = 8, value = 0.3 }\n'
+        '[[foreground]]\norigin = [12, 8]\ntexture = { kind = "file", path = "stripes.png" }\n'
+        'motion = { kind = "affine", velocity = [200.0, 100.0] }\n')
+    events = runs / "own.h5"
+    monkeypatch.chdir(scenes)
+    assert main(["simulate", "own.toml", "-o", str(events)]) == 0
+    monkeypatch.chdir(elsewhere)  # neither the scene's folder nor the event file's
+    assert main(["preview", str(events), "-o", "own.png"]) == 0
+    assert main(["estimate", str(events), "--t0", "0.02", "--tau", "0.015", "-o", "flow.npz"]) == 0
+    assert main(["evaluate", "flow.npz", str(events)]) == 0
+    assert "from the stored scene" in capsys.readouterr().out
+    (scenes / "stripes.png").rename(runs / "stripes.png")  # moved beside the event file: found there
+    assert main(["evaluate", "flow.npz", str(events)]) == 0
+    cv2.imwrite(str(runs / "stripes.png"), 255 - texture)  # edited: the hash no longer matches
+    capsys.readouterr()
+    assert main(["evaluate", "flow.npz", str(events)]) == 2
+    err = capsys.readouterr().err
+    assert "stripes.png" in err and "sha256" in err.lower()
