@@ -19,12 +19,12 @@ import numpy as np
 
 from estimator import FlowMetrics, Window, estimate_flow, evaluate_flow, event_mask
 from tsmsim.events import Events
-from tsmsim.io import read_events, read_ground_truth
+from tsmsim.io import describe_events, read_events, read_ground_truth
 from tsmsim.io.flow import FlowFile
 
 __all__ = [
-    "Evaluation", "FlowTruth", "WindowError", "check_window", "estimate_file", "evaluate_flow_file",
-    "flow_truth", "ground_truth_displacement",
+    "Evaluation", "FlowTruth", "WindowError", "estimate_file", "evaluate_flow_file", "flow_truth",
+    "ground_truth_displacement", "read_window",
 ]
 
 TIME_MATCH_TOLERANCE = 1e-9
@@ -35,21 +35,28 @@ class WindowError(ValueError):
     """A window that holds no data of the recording: the message gives the recording's time span."""
 
 
-def check_window(events: Events, window: Window, source: str = "the recording") -> None:
-    """Raise :class:`WindowError` unless ``window`` holds at least one of ``events``.
+def read_window(events_path: str | os.PathLike, window: Window) -> Events:
+    """The events of ``(t0 - tau, t0 + dt]`` in ``events_path`` (only those are read from an HDF5 file).
 
-    The message gives the recording's time span, so a window on the wrong
-    clock (a real recording whose clock starts at 913.7 s, a ``t0`` past
-    the end) is found at once.
+    Raises
+    ------
+    WindowError
+        The window holds none of the file's events; the message gives the
+        recording's time span, so a window on the wrong clock (a real
+        recording whose clock starts at 913.7 s, a ``t0`` past the end) is
+        found at once.
     """
-    span = events.time_span
-    if span is None:
-        raise WindowError(f"{source} holds no events")
-    if len(events.between(window.start, window.end)) == 0:
+    summary = describe_events(events_path)
+    if not summary.n_events:
+        raise WindowError(f"{events_path} holds no events")
+    events = read_events(events_path, between=(window.start, window.end))
+    if not len(events):
         raise WindowError(
             f"the window ({window.start:.6g}, {window.end:.6g}] s (t0={window.t0:g} s, tau={window.tau:g} s, "
-            f"dt={window.dt:g} s) holds no events of {source}, which spans {span[0]:.6f} .. {span[1]:.6f} s"
+            f"dt={window.dt:g} s) holds no events of {events_path}, which spans "
+            f"{summary.t_first:.6f} .. {summary.t_last:.6f} s"
         )
+    return events
 
 
 def estimate_file(events_path: str | os.PathLike, window: Window, method: str = "surface_matching",
@@ -61,11 +68,8 @@ def estimate_file(events_path: str | os.PathLike, window: Window, method: str = 
     WindowError
         The window holds no event of the file.
     """
-    events = read_events(events_path)
-    check_window(events, window, str(events_path))
-    # Only (t0 - tau, t0 + dt] matters: slicing first keeps the solver's input small.
-    result = estimate_flow(events.between(window.start, window.end), events.shape, window, method=method,
-                           **options)
+    events = read_window(events_path, window)
+    result = estimate_flow(events, events.shape, window, method=method, **options)
     return FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, method, result.info)
 
 
@@ -109,7 +113,7 @@ def flow_truth(events_path: str | os.PathLike, window: Window, events: Events | 
 
     scene = stored_scene(events_path)
     if scene is not None:
-        events = read_events(events_path) if events is None else events
+        events = read_window(events_path, window) if events is None else events
         latest = events.latest_times(window.start, window.end)
         truth, valid = event_flow_truth(PlanarRenderer(scene), window.t0, window.tau, window.dt, latest)
         return FlowTruth(truth.astype(np.float64), valid,
@@ -143,8 +147,7 @@ def evaluate_flow_file(flow: FlowFile, events_path: str | os.PathLike) -> Evalua
         empty mask (no pixel to score).
     """
     window = Window(flow.t0, flow.tau, flow.dt)
-    events = read_events(events_path)
-    check_window(events, window, str(events_path))
+    events = read_window(events_path, window)
     if flow.flow.shape[:2] != events.shape:
         raise ValueError(f"the flow is {flow.flow.shape[:2]} (H, W) but {events_path} is from a "
                          f"{events.shape} sensor")

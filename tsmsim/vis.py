@@ -95,12 +95,13 @@ def write_preview(events_path: str | Path, output: str | Path, *, t0: float | No
     ``t0`` (read alone, not the whole ground truth) and, when the file
     stores its scene, the scene rendered at five times.
     """
-    from tsmsim.io import open_ground_truth, read_events
+    from tsmsim.io import describe_events, open_ground_truth, read_events
     from tsmsim.stored import stored_scene
 
-    events = read_events(events_path)
     if t0 is None:
-        t0 = float(events.t[0] + (events.t[-1] - events.t[0]) / 2) if len(events) else 0.0
+        summary = describe_events(events_path)
+        t0 = (summary.t_first + summary.t_last) / 2 if summary.n_events else 0.0
+    events = read_events(events_path, between=(t0, t0 + dt))
     velocity = mask = None
     ground_truth = open_ground_truth(events_path)
     if ground_truth is not None:

@@ -182,19 +182,18 @@ def _stored_scene_name(text: str) -> str | None:
 
 
 def _cmd_info(args) -> int:
-    from tsmsim.io import open_ground_truth, read_events, read_metadata, read_scene_toml
+    from tsmsim.io import describe_events, open_ground_truth, read_metadata, read_scene_toml
 
     path = Path(args.file)
-    events = read_events(path)
+    events = describe_events(path)
     print(f"file      {path}")
     print(f"sensor    {events.width} x {events.height}")
-    print(f"events    {len(events):,}", end="")
-    if len(events):
-        on = int((events.p > 0).sum())
-        span = events.t[-1] - events.t[0]
-        print(f"  ({on:,} ON, {len(events) - on:,} OFF)")
-        print(f"time      {events.t[0]:.6f} .. {events.t[-1]:.6f} s  ({span * 1e3:.3f} ms, "
-              f"{len(events) / span / 1e6 if span > 0 else float('nan'):.3f} M events/s)")
+    print(f"events    {events.n_events:,}", end="")
+    if events.n_events:
+        span = events.t_last - events.t_first
+        print(f"  ({events.n_on:,} ON, {events.n_events - events.n_on:,} OFF)")
+        print(f"time      {events.t_first:.6f} .. {events.t_last:.6f} s  ({span * 1e3:.3f} ms, "
+              f"{events.n_events / span / 1e6 if span > 0 else float('nan'):.3f} M events/s)")
     else:
         print()
     gt = open_ground_truth(path)

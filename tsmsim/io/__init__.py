@@ -58,13 +58,14 @@ from tsmsim.groundtruth import GroundTruth
 from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals
 from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
 from tsmsim.io._formats import FORMATS, WRITABLE_SUFFIXES, format_of
+from tsmsim.io import hdf5
 from tsmsim.io._output import check_output
 from tsmsim.io.flow import FlowFile, read_flow, write_flow
 from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, open_ground_truth
 
 __all__ = [
-    "FORMATS", "EventFileWriter", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
-    "TruncatedFileWarning", "check_output", "cleanup_on_signals", "open_ground_truth", "read_events",
+    "FORMATS", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
+    "TruncatedFileWarning", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
     "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_events", "write_flow",
 ]
 
@@ -363,13 +364,22 @@ def _check_range(path: Path, name: str, values: np.ndarray, low: int, high: int)
         raise ValueError(f"{path}: event {name} must lie in {low}..{high}, got {bad}")
 
 
-def read_events(path: str | os.PathLike) -> Events:
+def read_events(path: str | os.PathLike, *, between: tuple[float, float] | None = None) -> Events:
     """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file, or of a
     real sensor's ``.es``, ``.raw`` (EVT), ``.dat`` or ``.aedat4`` recording.
 
     HDF5 files are read in the DSEC layout: times from ``events/t_seconds``
     when present (tsmsim files), else ``(events/t + t_offset) / 1e6``; a file
     without ``width``/``height`` attributes is taken to be DSEC's 640x480.
+
+    Parameters
+    ----------
+    path : path-like
+        The file; its suffix picks the format.
+    between : (t_start, t_end), optional
+        Only the events of ``(t_start, t_end]`` (seconds). HDF5 files then
+        read just that slice from disk; other formats are read whole and
+        sliced.
 
     Returns
     -------
@@ -392,7 +402,13 @@ def read_events(path: str | os.PathLike) -> Events:
         the cut are returned, and the warning says how many.
     """
     path = Path(path)
-    x, y, t, p, width, height = format_of(path).read_event_arrays(path)
+    if between is not None and not between[0] <= between[1]:
+        raise ValueError(f"between must be (t_start, t_end) with t_start <= t_end in s, got {between!r}")
+    module = format_of(path)
+    if between is not None and module is not hdf5:
+        return read_events(path).between(*between)
+    arrays = module.read_event_arrays(path) if between is None else module.read_event_arrays(path, between)
+    x, y, t, p, width, height = arrays
     _check_range(path, "x", x, 0, width - 1)
     _check_range(path, "y", y, 0, height - 1)
     if p.size and not np.all((p == 1) | (p == -1)):
@@ -401,6 +417,32 @@ def read_events(path: str | os.PathLike) -> Events:
         return Events(x, y, t, p, width=width, height=height)
     except (ValueError, TypeError) as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class EventSummary:
+    """What :func:`describe_events` finds: counts, time span in s (None without events), sensor size."""
+
+    n_events: int
+    n_on: int
+    t_first: float | None
+    t_last: float | None
+    width: int
+    height: int
+
+
+def describe_events(path: str | os.PathLike) -> EventSummary:
+    """Count the events of a file and give their time span, without holding them all (HDF5).
+
+    HDF5 files are read block by block; the other formats are read whole.
+    """
+    path = Path(path)
+    module = format_of(path)
+    if module is hdf5:
+        return EventSummary(*hdf5.event_summary(path))
+    events = read_events(path)
+    span = events.time_span or (None, None)
+    return EventSummary(len(events), int(np.count_nonzero(events.p > 0)), *span, events.width, events.height)
 
 
 def read_ground_truth(path: str | os.PathLike) -> GroundTruth | None:

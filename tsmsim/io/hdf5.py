@@ -41,7 +41,7 @@ from tsmsim.io._errors import require_content
 
 __all__ = [
     "DSEC_SENSOR_SIZE", "EVENT_CHUNK", "EVENTS_ONLY", "FORMAT_VERSION", "Sink",
-    "GroundTruthFrames", "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays",
+    "GroundTruthFrames", "event_summary", "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays",
     "read_metadata_json", "read_scene_toml",
 ]
 
@@ -265,25 +265,54 @@ def _dataset(file: h5py.File, key: str, path: Path, expected: str) -> h5py.Datas
 _EVENT_LAYOUT = "the DSEC event layout events/x, events/y, events/t, events/p, t_offset"
 
 
-def read_event_arrays(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
+def _seconds_at(file: h5py.File, path: Path):
+    """``(dataset, to_seconds)``: the event times and how to turn a slice of them into float64 s."""
+    events = file["events"]
+    if "t_seconds" in events:
+        return _dataset(file, "events/t_seconds", path, "float64 seconds"), lambda values: values
+    t_offset = int(_dataset(file, "t_offset", path, _EVENT_LAYOUT)[()])
+    return (_dataset(file, "events/t", path, _EVENT_LAYOUT),
+            lambda values: (values.astype(np.int64) + t_offset) / US_PER_S)
+
+
+def _first_after(times: h5py.Dataset, to_seconds, t: float) -> int:
+    """Index of the first event later than ``t`` s (times sorted): a bisection reading one value per step."""
+    low, high = 0, times.shape[0]
+    while low < high:
+        middle = (low + high) // 2
+        if to_seconds(times[middle:middle + 1])[0] <= t:
+            low = middle + 1
+        else:
+            high = middle
+    return low
+
+
+def read_event_arrays(path: Path, between: tuple[float, float] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
     """Read ``(x, y, t, p, width, height)``: t in float64 s, p as +1/-1 int8.
+
+    With ``between = (t_start, t_end)`` only the events of ``(t_start, t_end]``
+    are read from disk (found by bisection on the sorted times), so a window
+    of a long recording costs what the window holds.
 
     Raises ``ValueError`` naming the file and the missing dataset when the
     layout is not DSEC's, or when ``events/p`` holds values other than 0/1.
     """
     with _open(path) as file:
         _check_version(file, path)
-        x, y, t, p = (_dataset(file, f"events/{name}", path, _EVENT_LAYOUT)[()] for name in "xytp")
-        if "t_seconds" in file["events"]:
-            t = _dataset(file, "events/t_seconds", path, "float64 seconds")[()]
+        columns = [_dataset(file, f"events/{name}", path, _EVENT_LAYOUT) for name in "xytp"]
+        lengths = {name: d.shape for name, d in zip("xytp", columns)}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"{path}: events/x, y, t, p must have one common length, got shapes {lengths}")
+        times, to_seconds = _seconds_at(file, path)
+        if between is None:
+            rows = slice(None)
         else:
-            t_offset = int(_dataset(file, "t_offset", path, _EVENT_LAYOUT)[()])
-            t = (t.astype(np.int64) + t_offset) / US_PER_S
+            rows = slice(*(_first_after(times, to_seconds, bound) for bound in between))
+        x, y, p = (columns[k][rows] for k in (0, 1, 3))
+        t = to_seconds(times[rows])
         has_size = "width" in file.attrs and "height" in file.attrs
         width, height = (int(file.attrs["width"]), int(file.attrs["height"])) if has_size else DSEC_SENSOR_SIZE
-    lengths = {name: arr.shape for name, arr in zip("xytp", (x, y, t, p))}
-    if len(set(lengths.values())) != 1:
-        raise ValueError(f"{path}: events/x, y, t, p must have one common length, got shapes {lengths}")
     if p.size and not np.all((p == 0) | (p == 1)):
         bad = p[(p != 0) & (p != 1)][0]
         raise ValueError(f"{path}: events/p must be 1 (ON) or 0 (OFF), got {bad}")
@@ -294,6 +323,25 @@ def read_event_arrays(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
         )
     polarity = p.astype(np.int8) * 2 - 1
     return x, y, t, polarity, width, height
+
+
+SUMMARY_BLOCK = 1 << 20
+"""Events read at a time by :func:`event_summary`."""
+
+
+def event_summary(path: Path) -> tuple[int, int, float | None, float | None, int, int]:
+    """``(n_events, n_on, t_first, t_last, width, height)`` read block by block (bounded memory)."""
+    with _open(path) as file:
+        _check_version(file, path)
+        polarity = _dataset(file, "events/p", path, _EVENT_LAYOUT)
+        times, to_seconds = _seconds_at(file, path)
+        n = int(times.shape[0])
+        n_on = sum(int(np.count_nonzero(polarity[k:k + SUMMARY_BLOCK])) for k in range(0, n, SUMMARY_BLOCK))
+        first = float(to_seconds(times[:1])[0]) if n else None
+        last = float(to_seconds(times[n - 1:n])[0]) if n else None
+        has_size = "width" in file.attrs and "height" in file.attrs
+        width, height = (int(file.attrs["width"]), int(file.attrs["height"])) if has_size else DSEC_SENSOR_SIZE
+    return n, n_on, first, last, width, height
 
 
 def read_ground_truth_arrays(path: Path) -> dict[str, np.ndarray] | None:
