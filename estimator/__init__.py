@@ -22,6 +22,7 @@ The common case is one call::
 """
 
 from estimator.defaults import DEFAULT_DT, DEFAULT_TAU, DEFAULT_VARIANCE_SIGMA
+from estimator.denoise import background_activity_filter, background_activity_mask
 from estimator.estimate import FlowEstimate, estimate_flow
 from estimator.losses import LOSSES, available_losses, make_loss, register_loss
 from estimator.metrics import FlowMetrics, evaluate_flow, event_mask
@@ -48,6 +49,8 @@ __all__ = [
     "Window",
     "as_event_arrays",
     "available_losses",
+    "background_activity_filter",
+    "background_activity_mask",
     "dense_flow",
     "estimate_flow",
     "estimate_patch_flow",

@@ -399,3 +399,50 @@ def test_thresholds_are_drawn_once_and_clipped():
     assert abs(model.threshold_neg.std() - 0.05) < 0.005 and abs(model.threshold_neg.mean() - 0.3) < 0.005
     with pytest.raises(ValueError):
         model.threshold_pos[0, 0] = 1.0
+
+
+def _small_scene(moving: bool):
+    from tsmsim.scene import scene_from_dict
+
+    background = {"texture": {"kind": "photo", "name": "camera"}}
+    if moving:
+        background["motion"] = {"kind": "affine", "velocity": [150.0, -80.0]}
+    return scene_from_dict({"name": "preset", "duration": 0.1, "camera": {"width": 128, "height": 96},
+                            "background": background})
+
+
+def test_realistic_preset_holds_its_documented_values():
+    preset = SensorConfig.realistic()
+    assert (preset.threshold_mismatch, preset.refractory_period, preset.leak_rate, preset.shot_noise_rate) == (
+        0.03, 1e-4, 0.1, 1.0)
+    defaults = SensorConfig()
+    for name in ("contrast_threshold_pos", "contrast_threshold_neg", "log_eps"):
+        assert getattr(preset, name) == getattr(defaults, name)
+
+
+def test_realistic_simulation_is_deterministic_for_a_seed():
+    from tsmsim.simulate import simulate_chunks
+
+    scene = _small_scene(moving=True)
+
+    def run(seed):
+        chunks = list(simulate_chunks(scene, SensorConfig.realistic(), seed=seed, t_end=0.03))
+        return Events.concatenate(chunks, width=128, height=96)
+
+    first, second = run(4), run(4)
+    assert len(first) > 1000
+    for name in ("x", "y", "t", "p"):
+        assert getattr(first, name).tobytes() == getattr(second, name).tobytes()
+    assert run(5) != first
+
+
+def test_realistic_static_scene_has_shot_noise_at_its_rate():
+    # 1 Hz per pixel on 128 x 96 pixels for 0.1 s: Poisson with mean 1229; the leak (0.1 Hz) gives a
+    # static pixel its first event only after 10 s, and 0.1 ms of refractory period hides almost nothing.
+    from tsmsim.simulate import simulate_chunks
+
+    chunks = list(simulate_chunks(_small_scene(moving=False), SensorConfig.realistic(), seed=8))
+    events = Events.concatenate(chunks, width=128, height=96)
+    expected = 1.0 * 128 * 96 * 0.1
+    assert abs(len(events) - expected) <= 5 * np.sqrt(expected)
+    assert abs(int(np.sum(events.p == 1)) - len(events) / 2) <= 5 * np.sqrt(len(events)) / 2

@@ -4,7 +4,8 @@ For each scene: simulate up to ``t0 + dt`` (noise-free by default), estimate
 one global flow (grid + quasi-Newton, :mod:`estimator.solvers.patch`) and a
 dense flow with each method (:func:`estimator.estimate_flow`), and score them
 against :func:`tsmsim.groundtruth.event_flow_truth` over the pixels with
-events in the window ``(t0 - tau, t0 + dt]`` and valid ground truth.
+events in the window ``(t0 - tau, t0 + dt]`` and valid ground truth (the
+cases of :mod:`tsmsim.experiments.cases`).
 Outliers are reported at both thresholds of
 :data:`estimator.metrics.OUTLIER_THRESHOLDS_PX_PER_DT` (0.5 and 3 px per dt).
 """
@@ -14,45 +15,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numpy as np
+from estimator import DENSE_METHODS, FlowMetrics, Window, estimate_flow, evaluate_flow
+from tsmsim.experiments.cases import DEFAULT_T0, AccuracyCase, simulate_case
+from tsmsim.experiments.scene_sets import CATALOGUE_ORDER
 
-from estimator import DENSE_METHODS, FlowMetrics, Window, estimate_flow, evaluate_flow, event_mask
-from tsmsim.events import Events
-from tsmsim.groundtruth import event_flow_truth
-from tsmsim.render.planar import PlanarRenderer
-from tsmsim.scene import load_scene
-from tsmsim.sensor import SensorConfig
-from tsmsim.simulate import simulate_chunks
-
-__all__ = ["AccuracyCase", "AccuracyRow", "accuracy_rows", "format_rows", "simulate_case"]
-
-DEFAULT_T0 = 0.05
-"""Reference time of the accuracy runs (s): the first with a full 50 ms window."""
-
-
-@dataclass(frozen=True, eq=False)
-class AccuracyCase:
-    """The events of one estimation window of a scene and the truth they are scored against.
-
-    Attributes
-    ----------
-    scene : str
-        Scene name.
-    events : Events
-        The simulated events up to ``window.end``.
-    window : estimator.Window
-        The estimation window ``(t0, tau, dt)``.
-    truth : (H, W, 2) float64
-        True flow in px over ``(t0, t0 + dt)``, i.e. px per dt.
-    mask : (H, W) bool
-        Pixels with events in the window and valid truth.
-    """
-
-    scene: str
-    events: Events
-    window: Window
-    truth: np.ndarray
-    mask: np.ndarray
+__all__ = ["DEFAULT_T0", "AccuracyCase", "AccuracyRow", "accuracy_rows", "format_rows", "simulate_case"]
 
 
 @dataclass(frozen=True)
@@ -65,33 +32,6 @@ class AccuracyRow:
     metrics: FlowMetrics
     milliseconds: float
     global_flow: tuple[float, float] | None = None
-
-
-def simulate_case(scene_name: str, window: Window = Window(DEFAULT_T0), *, sensor: SensorConfig = SensorConfig(),
-                  seed: int = 0) -> AccuracyCase:
-    """Simulate ``scene_name`` up to ``window.end`` and pair the events with their truth.
-
-    Parameters
-    ----------
-    scene_name : str
-        A scene of the catalogue or a TOML file.
-    window : estimator.Window
-        The estimation window (default ``t0`` = :data:`DEFAULT_T0` with the paper's tau and dt);
-        ``(window.start, window.end]`` must lie inside the scene's duration.
-    sensor : SensorConfig
-        The pixel model (default noise-free).
-    seed : int
-        Random seed of the simulation.
-    """
-    scene = load_scene(scene_name)
-    if not (0 <= window.start and window.end <= scene.duration):
-        raise ValueError(f"window ({window.start}, {window.end}] s must lie inside the scene's 0..{scene.duration} s")
-    chunks = list(simulate_chunks(scene, sensor, seed=seed, t_end=window.end))
-    events = Events.concatenate(chunks, width=scene.camera.width, height=scene.camera.height)
-    latest = events.latest_times(window.start, window.end)
-    truth, valid = event_flow_truth(PlanarRenderer(scene), window.t0, window.tau, window.dt, latest)
-    mask = valid & event_mask(events, events.shape, t_start=window.start, t_end=window.end)
-    return AccuracyCase(scene.name, events, window, truth.astype(np.float64), mask)
 
 
 def _timed(fn):
@@ -128,9 +68,8 @@ def format_rows(rows: list[AccuracyRow]) -> str:
 
 
 def main(scenes=None) -> None:
-    """Print the accuracy table for ``scenes`` (default: the paper's sequences and the catalogue's others)."""
-    names = scenes or ["rectangle", "checkerboard", "checkerboard_blurred", "brick", "grass", "gravel",
-                       "rotation", "zoom", "objects", "speed_change", "tilted_plane"]
+    """Print the accuracy table for ``scenes`` (default: the catalogue, :data:`CATALOGUE_ORDER`)."""
+    names = scenes or CATALOGUE_ORDER
     rows = []
     for name in names:
         rows.extend(accuracy_rows(simulate_case(name)))

@@ -1,7 +1,8 @@
 """tsmsim.sensor: the ESIM-like pixel model and the adaptive choice of render times.
 
 :class:`PixelModel` turns intensity samples into events (thresholds with
-optional mismatch, refractory period, leak, shot noise);
+optional mismatch, refractory period, leak, shot noise;
+:meth:`SensorConfig.realistic` is a preset with all four on);
 :func:`next_sample_time` chooses render times so that the linear-in-time
 model of the log intensity between samples holds.
 """

@@ -8,7 +8,7 @@ and moves ``ref`` by that threshold, so a change of several thresholds within
 one interval gives several events, each at its own time (Gehrig et al.,
 "ESIM: an Open Event Camera Simulator", CoRL 2018).
 
-Options, all off by default:
+Options, all off by default (:meth:`SensorConfig.realistic` turns all four on):
 
 - **Threshold mismatch**: per-pixel ``C+`` and ``C-`` drawn once, when the
   model is built, from a normal law around the configured value and clipped
@@ -124,6 +124,29 @@ class SensorConfig:
                 raise ValueError(f"SensorConfig.{name} must be >= 0, got {value!r}")
         if self.log_eps <= 0:
             raise ValueError(f"SensorConfig.log_eps must be > 0, got {self.log_eps!r}")
+
+    @classmethod
+    def realistic(cls) -> SensorConfig:
+        """A sensor with the imperfections of a real one, everything else at the defaults.
+
+        - ``threshold_mismatch = 0.03`` log units: each pixel's ``C+`` and
+          ``C-`` drawn once from a normal law of 15 % of the default
+          threshold (0.2) around it;
+        - ``refractory_period = 1e-4`` s (0.1 ms);
+        - ``leak_rate = 0.1`` Hz: a static pixel's first leak event comes
+          ``1 / leak_rate`` = 10 s after the start, so leak events are absent
+          from runs shorter than that; the drift (``C+ * 0.1`` per second)
+          still shifts crossing times slightly;
+        - ``shot_noise_rate = 1.0`` Hz per pixel: on a 346 x 260 sensor
+          about 90 noise events per ms, 4,950 in a 55 ms window.
+
+        Returns
+        -------
+        SensorConfig
+            ``SensorConfig(threshold_mismatch=0.03, refractory_period=1e-4,
+            leak_rate=0.1, shot_noise_rate=1.0)``.
+        """
+        return cls(threshold_mismatch=0.03, refractory_period=1e-4, leak_rate=0.1, shot_noise_rate=1.0)
 
 
 def log_intensity(image: np.ndarray, eps: float = DEFAULT_LOG_EPS) -> np.ndarray:
