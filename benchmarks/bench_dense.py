@@ -14,9 +14,17 @@ Prints, after JIT warm-up, the median and fastest wall time of repeated runs
 * :func:`skimage.registration.optical_flow_tvl1` (its defaults) on the two
   346 x 260 intensity images of the same scene at ``t0`` and ``t0 + dt``, and
   the ratio of the two times;
-* dense variance (contrast maximisation with TV) with its defaults.
+* dense variance (contrast maximisation with TV) with its defaults;
+* dense surface matching with every time-surface variant
+  (:data:`estimator.representation.SURFACE_VARIANTS`), all else default, on
+  this window and on a full-frame one (a checkerboard of 16 px squares
+  filling the 346 x 260 frame, same motion, some 250 000 events): the solver
+  works on the region of the events, so the rectangle's window costs less
+  than a frame full of texture. The ratio to skimage is that of the medians
+  on the rectangle's window.
 
 Run: ``.venv/bin/python benchmarks/bench_dense.py [--repeats N] [--threading-layer workqueue]``
+(``--variants-only`` skips the first part.)
 """
 
 from __future__ import annotations
@@ -32,9 +40,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from _dense_analytic import pattern_events, pattern_frame, textured_rectangle  # noqa: E402
+from _dense_analytic import checkerboard_events, pattern_events, pattern_frame, textured_rectangle  # noqa: E402
 
 from estimator import Window  # noqa: E402
+from estimator.representation import DEFAULT_SURFACE_VARIANT, available_surface_variants  # noqa: E402
 from estimator.solvers.dense_surface_matching import DenseParams, dense_surface_matching_flow  # noqa: E402
 from estimator.solvers.dense_variance import dense_variance_flow  # noqa: E402
 
@@ -75,6 +84,7 @@ def _aee(flow: np.ndarray, mask: np.ndarray) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--variants-only", action="store_true", help="time only the variants (and skimage)")
     parser.add_argument("--threading-layer", default=None, choices=["omp", "tbb", "workqueue"],
                         help="numba threading layer (default: numba's choice). On a machine shared with other "
                              "busy processes, omp's barriers wait for descheduled threads; workqueue does not")
@@ -95,6 +105,11 @@ def main() -> None:
     params = DenseParams()
     print(f"defaults: {params}")
     threads = numba.get_num_threads()
+    frame0 = pattern_frame(pattern, SHAPE, velocity, T0)
+    frame1 = pattern_frame(pattern, SHAPE, velocity, T0 + dt)
+    if args.variants_only:
+        _time_variants(events, window, velocity, _tvl1_timing(frame0, frame1, args.repeats), args.repeats)
+        return
     surface = _Timing(lambda: dense_surface_matching_flow(events, SHAPE, window, params), args.repeats)
     result = surface.result
     levels = ", ".join(f"{1e3 * s:.1f}" for s in result.info["level_s"])
@@ -110,11 +125,7 @@ def main() -> None:
         verdict = "meets" if timing.fastest <= TARGET_MS else "MISSES"
         print(f"  {label}: fastest {timing.fastest:.1f} ms {verdict} the {TARGET_MS:.0f} ms target")
 
-    from skimage.registration import optical_flow_tvl1
-
-    frame0 = pattern_frame(pattern, SHAPE, velocity, T0)
-    frame1 = pattern_frame(pattern, SHAPE, velocity, T0 + dt)
-    tvl1 = _Timing(lambda: optical_flow_tvl1(frame0, frame1), args.repeats)
+    tvl1 = _tvl1_timing(frame0, frame1, args.repeats)
     skimage_flow = np.stack([tvl1.result[1], tvl1.result[0]], axis=-1)  # (rows, cols) -> (x, y)
     inside = frame0 > 0
     print(f"skimage optical_flow_tvl1 (two frames): {tvl1}; AEE {_aee(skimage_flow, inside):.4f} px "
@@ -128,6 +139,40 @@ def main() -> None:
     print(f"dense variance: {variance}  (first call {variance.first:.0f} ms); "
           f"AEE {_aee(vres.flow, vres.data_mask):.4f} px per dt over {int(vres.data_mask.sum())} pixels with events; "
           f"global start {vres.info.get('global_flow')}")
+    _time_variants(events, window, velocity, tvl1, args.repeats)
+
+
+def _tvl1_timing(frame0: np.ndarray, frame1: np.ndarray, repeats: int) -> _Timing:
+    from skimage.registration import optical_flow_tvl1
+
+    return _Timing(lambda: optical_flow_tvl1(frame0, frame1), repeats)
+
+
+def _time_variants(events, window: Window, velocity: np.ndarray, tvl1: _Timing, repeats: int) -> None:
+    """Median and fastest time of every time-surface variant, all numba threads and one, on both windows."""
+    full = checkerboard_events(SHAPE, velocity, T0 - window.tau - window.dt, T0 + window.dt, square=SQUARE)
+    threads = numba.get_num_threads()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"time-surface variants (default {DEFAULT_SURFACE_VARIANT!r}; full frame: {len(full.t)} events; "
+          f"load average {load:.2f}):")
+    for variant in available_surface_variants():
+        params = DenseParams(variant=variant)
+        row = []
+        for label, window_events in (("rectangle", events), ("full frame", full)):
+            for n_threads in sorted({threads, 1}, reverse=True):
+                numba.set_num_threads(n_threads)
+                timing = _Timing(lambda: dense_surface_matching_flow(window_events, SHAPE, window, params), repeats)
+                result = timing.result
+                row.append(f"{label}, {n_threads} thread{'s' if n_threads > 1 else ''}: {timing.median:6.1f} / "
+                           f"{timing.fastest:6.1f} ms")
+                if label == "rectangle" and n_threads == 1:
+                    ratio = timing.median / tvl1.median
+                    aee = _aee(result.flow, result.data_mask)
+            numba.set_num_threads(threads)
+        verdict = "meets" if float(row[1].split("/")[0].split(":")[1]) <= TARGET_MS else "MISSES"
+        print(f"  {variant:30s} median / fastest: " + "; ".join(row)
+              + f"; AEE {aee:.4f} on the rectangle; 1-thread median / skimage {ratio:.3f}; {verdict} "
+              f"{TARGET_MS:.0f} ms on the rectangle (1 thread, median)")
 
 
 if __name__ == "__main__":

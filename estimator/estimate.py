@@ -101,10 +101,11 @@ def estimate_flow(
         broadcast to every pixel.
     **options
         With ``dense=True``: fields of the solver's parameters
-        (:data:`~estimator.solvers.DENSE_PARAMS`, e.g. ``lambda_tv``, and
-        ``sigma`` for ``"variance"``). With ``dense=False``: the loss's options
+        (:data:`~estimator.solvers.DENSE_PARAMS`, e.g. ``lambda_tv``, the
+        time-surface ``variant`` for ``"surface_matching"``, ``sigma`` for
+        ``"variance"``). With ``dense=False``: the loss's options
         (:func:`~estimator.losses.registry.loss_options`, e.g. ``rho``,
-        ``sigma``) and the patch solver's (``search_radius``, ``grid_step``,
+        ``variant``, ``sigma``) and the patch solver's (``search_radius``, ``grid_step``,
         ``refine``, ``coarse_step``, ``optimizer``).
 
     Returns

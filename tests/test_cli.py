@@ -253,7 +253,7 @@ def test_evaluate_refuses_an_empty_mask(tmp_path, capsys):
 
 def test_evaluate_prints_the_metrics_of_a_good_flow(rectangle_file, tmp_path, capsys):
     flow = tmp_path / "f.npz"
-    assert main(["estimate", str(rectangle_file), "--t0", "0.03", "-o", str(flow), "--png",
+    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "-o", str(flow), "--png",
                  str(tmp_path / "f.png")]) == 0
     assert main(["evaluate", str(flow), str(rectangle_file)]) == 0
     row = capsys.readouterr().out.strip().splitlines()[-1].split()

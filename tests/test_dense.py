@@ -21,12 +21,15 @@ from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, dense_params
 from estimator.solvers.dense_variance import DenseVarianceParams, dense_variance_flow
 from estimator.solvers.tv import (
     PARALLEL_MIN_PIXELS,
+    _box_dual_ascent_kernel,
     _dual_ascent_kernel,
+    anisotropic_tv_norm,
     divergence,
     forward_gradient,
     masked_downsample,
     project_dual,
     pyramid_shapes,
+    smoothed_downsample,
     tv_denoise,
     tv_norm,
     upsample_flow,
@@ -95,15 +98,37 @@ def test_dual_projection_lands_in_disc_and_fixes_points_inside(p, radius):
     )
 
 
-def test_parallel_bands_do_not_change_the_dual_step():
+@pytest.mark.parametrize("kernel", [_dual_ascent_kernel, _box_dual_ascent_kernel], ids=["disc", "box"])
+def test_parallel_bands_do_not_change_the_dual_step(kernel):
     rng = np.random.default_rng(1)
     u_bar = rng.standard_normal((130, 130, 2))
     p0 = rng.standard_normal((130, 130, 2, 2))
     serial, banded = p0.copy(), p0.copy()
-    _dual_ascent_kernel(u_bar, serial, 0.3, 0.8, 1)
-    _dual_ascent_kernel(u_bar, banded, 0.3, 0.8, 3)
+    kernel(u_bar, serial, 0.3, 0.8, 1)
+    kernel(u_bar, banded, 0.3, 0.8, 3)
     np.testing.assert_array_equal(serial, banded)
     assert not np.array_equal(serial, p0)
+
+
+def test_box_dual_step_clips_each_entry_to_the_weight():
+    u_bar = np.zeros((3, 4, 2))
+    u_bar[:, 2:, 0] = 5.0  # a jump of 5 between columns 1 and 2 in the x component
+    p = np.zeros((3, 4, 2, 2))
+    _box_dual_ascent_kernel(u_bar, p, 1.0, 0.8, 1)
+    np.testing.assert_array_equal(p[:, 1, 0, 0], 0.8)
+    p[:, 1, 0, 0] = 0.0
+    np.testing.assert_array_equal(p, 0.0)
+
+
+@given(_field_and_dual())
+def test_anisotropic_tv_is_invariant_under_mirrors_and_quarter_turns(field_and_dual):
+    u, _ = field_and_dual
+    tv = anisotropic_tv_norm(u)
+    assert anisotropic_tv_norm(u[:, ::-1] * [-1, 1]) == pytest.approx(tv, rel=1e-12, abs=1e-12)
+    assert anisotropic_tv_norm(u[::-1] * [1, -1]) == pytest.approx(tv, rel=1e-12, abs=1e-12)
+    turned = np.stack([-u[..., 1], u[..., 0]], axis=-1).transpose(1, 0, 2)[:, ::-1]
+    assert anisotropic_tv_norm(turned) == pytest.approx(tv, rel=1e-12, abs=1e-12)
+    assert anisotropic_tv_norm(u) >= tv_norm(u) - 1e-9  # |a| + |b| >= sqrt(a^2 + b^2)
 
 
 def test_gradient_of_constant_field_is_zero_and_tv_counts_jumps():
@@ -111,6 +136,9 @@ def test_gradient_of_constant_field_is_zero_and_tv_counts_jumps():
     assert np.all(forward_gradient(u + 3.0) == 0)
     u[:, 3:, 0] = 2.0  # one vertical jump of 2 along 5 rows
     assert tv_norm(u) == pytest.approx(10.0)
+    assert anisotropic_tv_norm(u) == pytest.approx(10.0)
+    u[3:, :, 1] = 1.0  # and a horizontal jump of 1 along 6 columns in the other component
+    assert anisotropic_tv_norm(u) == pytest.approx(16.0)
 
 
 def test_tv_denoise_keeps_constant_field_and_flattens_small_noise():
@@ -135,6 +163,23 @@ def test_masked_downsample_averages_only_defined_values():
     assert coarse[0, 0, 0] == 2.0
     assert coarse[0, 1, 1] == -2.0
     assert np.isnan(coarse[0, 0, 1]) and np.isnan(coarse[0, 1, 0])
+
+
+def test_smoothed_downsample_keeps_constants_and_averages_defined_values_only():
+    values = np.full((2, 12, 10), 0.7)
+    values[1, :, :4] = np.nan
+    coarse = smoothed_downsample(values, 0.5, 1.0)
+    assert coarse.shape == (2, 6, 5)
+    np.testing.assert_allclose(coarse[0], 0.7, rtol=1e-12)
+    np.testing.assert_allclose(coarse[1, :, 2:], 0.7, rtol=1e-12)
+    assert np.isnan(coarse[1, :, :2]).all()
+    np.testing.assert_array_equal(smoothed_downsample(values, 0.5, 0.0), masked_downsample(values, 0.5))
+
+
+def test_smoothed_downsample_removes_a_pattern_the_coarse_grid_cannot_hold():
+    stripes = np.tile([0.0, 0.0, 1.0, 1.0], 8)[None, None, :] * np.ones((1, 16, 1))  # period 4: 2 coarse px
+    assert np.ptp(masked_downsample(stripes, 0.5)) == 1.0
+    assert np.ptp(smoothed_downsample(stripes, 0.5, 1.0)[0, 2:-2, 2:-2]) < 0.35  # measured 0.29
 
 
 def test_masked_downsample_keeps_a_ramp_linear_at_block_centres():
@@ -283,7 +328,8 @@ def test_surface_matching_separates_two_motions():
         corner = (left_at_t0 - flow[0] / DT * T0, 20 - flow[1] / DT * T0)
         chunks.append(pattern_events(textured_rectangle(corner, (48, 56), 8), shape, flow / DT, T0 - TAU - DT, T0 + DT))
     events = EventArrays(*(np.concatenate(parts) for parts in zip(*chunks)))
-    result = dense_surface_matching_flow(events, shape, WINDOW)
+    # The paper's surfaces; the default filled_gaussian gives 0.275 here (sharp edges, flat ground).
+    result = dense_surface_matching_flow(events, shape, WINDOW, DenseParams(variant="paper"))
     truth = np.empty(shape + (2,))
     truth[:, :64], truth[:, 64:] = flows
     mask = result.data_mask
@@ -295,7 +341,7 @@ def test_surface_matching_separates_two_motions():
 
 def test_surface_matching_data_mask_needs_both_surfaces(checkerboard):
     shape, events = checkerboard
-    result = dense_surface_matching_flow(events, shape, WINDOW)
+    result = dense_surface_matching_flow(events, shape, WINDOW, DenseParams(variant="paper"))
     # x + u leaves the sensor in the last two columns and the first row: no data there
     assert not result.data_mask[:, -2:].any()
     assert not result.data_mask[0, :].any()
@@ -375,7 +421,7 @@ def test_dense_params_build_each_solvers_parameters_and_name_unknown_options():
     "bad",
     [dict(lambda_tv=0.0), dict(lambda_tv=np.nan), dict(n_warps=0), dict(n_iterations=1.5), dict(n_levels=0),
      dict(pyramid_scale=1.0), dict(theta=1.5), dict(tau_primal=1.0, sigma_dual=1.0),
-     dict(coarse_iteration_factor=0.5)],
+     dict(coarse_iteration_factor=0.5), dict(pyramid_sigma=-0.5), dict(variant="blurred"), dict(variant=None)],
 )
 def test_bad_dense_params_are_rejected(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):

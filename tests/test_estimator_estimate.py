@@ -37,8 +37,10 @@ def test_dense_estimate_is_the_dense_solvers_flow(events, method):
 
 @pytest.mark.parametrize("method", sorted(LOSSES))
 def test_global_estimate_is_the_patch_solvers_flow_at_every_pixel(events, method):
-    result = estimate_flow(events, SHAPE, WINDOW, method, dense=False)
-    expected = estimate_patch_flow(make_loss(method, events, SHAPE, WINDOW)).flow
+    # The paper's surfaces: the default's lock to whole pixels on this sharp scene (docs/results.md).
+    options = {"variant": "paper"} if method == "surface_matching" else {}
+    result = estimate_flow(events, SHAPE, WINDOW, method, dense=False, **options)
+    expected = estimate_patch_flow(make_loss(method, events, SHAPE, WINDOW, **options)).flow
     assert result.flow.shape == SHAPE + (2,) and result.flow.flags.writeable
     np.testing.assert_array_equal(result.flow, np.broadcast_to(expected, SHAPE + (2,)))
     assert result.info["global_flow"] == [float(expected[0]), float(expected[1])]

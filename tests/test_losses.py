@@ -12,7 +12,9 @@ from estimator.losses import (
     LOSSES, RHOS, available_losses, available_rhos, get_rho, loss_options, make_loss, register_loss,
     surface_matching_loss, variance_loss,
 )
-from estimator.representation import EventArrays, time_surfaces
+from estimator.representation import (
+    DEFAULT_SURFACE_VARIANT, SURFACE_VARIANTS, EventArrays, SurfaceVariant, surface_variant, time_surfaces,
+)
 from estimator.window import Window
 
 SHAPE = (7, 8)
@@ -23,15 +25,24 @@ STEP = 1e-6
 
 LOSS_CONFIGS = [("surface_matching", {"rho": rho}) for rho in sorted(RHOS)] + [
     ("surface_matching", {"rho": "l1", "normalise": True}),
+    ("surface_matching", {"rho": "l1", "normalise": True, "variant": "filled_gaussian"}),
+    ("surface_matching", {"variant": SurfaceVariant("oldest", "gaussian", 0.8, normalise_time=True)}),
+] + [("surface_matching", {"variant": name}) for name in sorted(SURFACE_VARIANTS)] + [
     ("variance", {"sigma": 0.0}),
     ("variance", {"sigma": 1.0}),
 ]
-"""Every registered loss with every penalty, and the named options."""
+"""Every registered loss with every penalty, every time-surface variant, and the named options."""
+
+
+def _variant_of(options):
+    return surface_variant(options.get("variant", DEFAULT_SURFACE_VARIANT))
 
 
 def test_every_registered_loss_is_checked():
     assert {name for name, _ in LOSS_CONFIGS} == set(available_losses())
     assert {opts["rho"] for _, opts in LOSS_CONFIGS if "rho" in opts} == set(available_rhos())
+    named = {opts["variant"] for _, opts in LOSS_CONFIGS if isinstance(opts.get("variant"), str)}
+    assert named == set(SURFACE_VARIANTS)
 
 
 @st.composite
@@ -124,16 +135,22 @@ def test_per_pixel_gradient_sums_to_the_single_flow_gradient(name, options, even
 
 def _reference_surface_matching(surface, shifted, flow, rho):
     """The documented rule, written plainly: terms where S is defined and all four neighbours
-    of the cell x + floor(u) are, weighted by the fractions of u."""
+    of the cell x + floor(u) are (masked), or every term with the neighbours beyond the image
+    read at the nearest pixel (filled), weighted by the fractions of u."""
     h, w = surface.shape
     total, terms = 0.0, 0
     whole = np.floor(flow)
     fx, fy = flow - whole
     for c, y, x in zip(*np.nonzero(surface.defined)):
         i0, j0 = x + int(whole[0]), y + int(whole[1])
-        if i0 < 0 or j0 < 0 or i0 + 1 >= w or j0 + 1 >= h:
+        if surface.variant.extends_border:
+            cols = np.clip([i0, i0 + 1], 0, w - 1)
+            rows = np.clip([j0, j0 + 1], 0, h - 1)
+            block = shifted.values[c][np.ix_(rows, cols)]
+        elif i0 < 0 or j0 < 0 or i0 + 1 >= w or j0 + 1 >= h:
             continue
-        block = shifted.values[c, j0:j0 + 2, i0:i0 + 2]
+        else:
+            block = shifted.values[c, j0:j0 + 2, i0:i0 + 2]
         if np.isnan(block).any():
             continue
         weights = np.array([[(1 - fx) * (1 - fy), fx * (1 - fy)], [(1 - fx) * fy, fx * fy]])
@@ -142,11 +159,12 @@ def _reference_surface_matching(surface, shifted, flow, rho):
     return total, terms
 
 
-@pytest.mark.parametrize("rho", sorted(RHOS))
+@pytest.mark.parametrize(("rho", "variant"), [(rho, "paper") for rho in sorted(RHOS)]
+                         + [("l1", name) for name in sorted(SURFACE_VARIANTS) if name != "paper"])
 @given(events=windows(), flow=st.tuples(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5)))
-def test_surface_matching_follows_the_documented_term_rule(rho, events, flow):
-    surface = time_surfaces(events, SHAPE, t_ref=T0, tau=TAU)
-    shifted = time_surfaces(events, SHAPE, t_ref=T0 + DT, tau=TAU)
+def test_surface_matching_follows_the_documented_term_rule(rho, variant, events, flow):
+    surface = time_surfaces(events, SHAPE, t_ref=T0, tau=TAU, variant=variant)
+    shifted = time_surfaces(events, SHAPE, t_ref=T0 + DT, tau=TAU, variant=variant)
     expected, terms = _reference_surface_matching(surface, shifted, np.array(flow), rho)
     value, _ = surface_matching_loss(surface, shifted, np.array(flow), rho=rho)
     assert value == pytest.approx(expected, rel=1e-12, abs=1e-15)
@@ -174,14 +192,23 @@ def test_flows_far_beyond_the_image_give_finite_losses(name, options, far):
         np.arange(40) % 8, np.arange(40) % 7, np.linspace(T0 - TAU, T0 + DT, 40), np.ones(40, np.int8),
     )
     loss = make_loss(name, events, SHAPE, WINDOW, **options)
-    for flow in (np.array([far, 0.5]), np.array([0.5, far]), np.full(SHAPE + (2,), far)):
+    masked = name == "surface_matching" and not _variant_of(options).extends_border
+    # beyond the image a filled surface is read at its border alone, as at twice the image size
+    beyond = np.sign(far) * 2.0 * max(SHAPE)
+    for flow, there, flat in ((np.array([far, 0.5]), np.array([beyond, 0.5]), np.s_[0]),
+                              (np.array([0.5, far]), np.array([0.5, beyond]), np.s_[1]),
+                              (np.full(SHAPE + (2,), far), np.full(SHAPE + (2,), beyond), np.s_[...])):
         value, grad = loss(flow)
         assert np.isfinite(value) and np.all(np.isfinite(grad))
-        if name == "surface_matching":
+        if masked:
             assert value == 0.0
+        elif name == "surface_matching":
+            assert value == loss(there)[0]
+            # no change along a component that reads only the border (up to the kernels' fastmath rounding)
+            assert np.all(np.abs(grad[flat]) <= 1e-12)
     grid = loss.evaluate_grid(np.array([far, 0.0]), np.array([0.25, far]))
     assert np.all(np.isfinite(grid))
-    if name == "surface_matching":
+    if masked:
         assert grid[0, 0] == 0.0 and grid[1, 1] == 0.0
 
 
@@ -216,9 +243,11 @@ def test_shifted_surface_at_x_plus_u_equals_surface_at_x_for_integer_flow():
     assert np.all(~np.isnan(there[~np.isnan(here)]))
 
 
-@pytest.mark.parametrize("rho", sorted(RHOS))
-def test_surface_matching_loss_is_zero_at_true_integer_flow_and_positive_at_others(rho):
-    loss = make_loss("surface_matching", _exact_rectangle_events(), EXACT_SHAPE, Window(EXACT_T0, EXACT_TAU, EXACT_DT), rho=rho)
+@pytest.mark.parametrize(("rho", "variant"), [(rho, "paper") for rho in sorted(RHOS)]
+                         + [("l1", name) for name in sorted(SURFACE_VARIANTS) if name != "paper"])
+def test_surface_matching_loss_is_zero_at_true_integer_flow_and_positive_at_others(rho, variant):
+    loss = make_loss("surface_matching", _exact_rectangle_events(), EXACT_SHAPE, Window(EXACT_T0, EXACT_TAU, EXACT_DT),
+                     rho=rho, variant=variant)
     offsets = np.arange(-3, 4)
     values = {(int(du), int(dv)): loss(np.array(EXACT_FLOW) + [du, dv])[0] for du in offsets for dv in offsets}
     assert values.pop((0, 0)) == 0.0
@@ -246,6 +275,9 @@ def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
 @pytest.mark.parametrize(("name", "options"), LOSS_CONFIGS, ids=lambda c: str(c))
 @pytest.mark.parametrize("n_events", [0, 1])
 def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, options, n_events):
+    variant = _variant_of(options)
+    if n_events == 1 and name == "surface_matching" and (variant.extends_border or variant.smoothing != "none"):
+        pytest.skip("a filled or smoothed surface makes terms of one event: it is data, not nothing")
     events = EventArrays(np.full(n_events, 3), np.full(n_events, 2), np.full(n_events, T0 - DT), np.ones(n_events, np.int8))
     loss = make_loss(name, events, SHAPE, WINDOW, **options)
     for flow in (np.array([0.3, -1.2]), np.full(SHAPE + (2,), 0.7)):

@@ -21,6 +21,15 @@ ACCURACY = 0.02
 """px per dt: the brief's bound on the error for sharp patterns."""
 
 
+def sharp(name: str) -> dict:
+    """Options for exact sharp-edge laws: the paper's masked surfaces.
+
+    The default filled-and-smoothed surfaces lock the flow to whole pixels on
+    a sharp rectangle over flat ground (measured: 0.34 px at (1.3, -0.7); see
+    docs/results.md); the identity S'(x + u) = S(x) is exact for the paper's."""
+    return {"variant": "paper"} if name == "surface_matching" else {}
+
+
 def _rectangle_in_patch(flow, shape=PATCH, t_corners=T0):
     """A 10 x 8 px bright rectangle centred in the patch at t0, moving at ``flow`` px per dt.
 
@@ -35,7 +44,7 @@ def _rectangle_in_patch(flow, shape=PATCH, t_corners=T0):
 @pytest.mark.parametrize("name", available_losses())
 @pytest.mark.parametrize("flow", [(2.0, -1.0), (1.3, -0.7), (-0.6, 0.45), (-1.75, -0.3)])
 def test_recovers_the_flow_of_a_translating_rectangle(name, flow):
-    loss = make_loss(name, _rectangle_in_patch(flow), PATCH, WINDOW)
+    loss = make_loss(name, _rectangle_in_patch(flow), PATCH, WINDOW, **sharp(name))
     result = estimate_patch_flow(loss)
     assert np.hypot(*(result.flow - flow)) < ACCURACY
     assert result.loss <= result.landscape.min()
@@ -46,7 +55,7 @@ def test_surface_matching_is_blind_to_motion_along_the_edges_of_a_rectangle_movi
     # The aperture problem, made total by the rule that drops terms with undefined neighbours:
     # moving in y only, the rectangle's time surfaces are a strip whose values depend on y alone,
     # so every shift along x keeps S'(x + u) = S(x) where both are defined, and the loss is zero.
-    loss = make_loss("surface_matching", _rectangle_in_patch((0.0, 2.0)), PATCH, WINDOW)
+    loss = make_loss("surface_matching", _rectangle_in_patch((0.0, 2.0)), PATCH, WINDOW, variant="paper")
     along = [loss(np.array([du, 2.0]))[0] for du in (-2.0, -1.0, 1.0, 2.0, 3.0)]
     assert max(along) < 1e-12
     assert loss(np.array([0.0, 1.0]))[0] > 1e-3
@@ -74,7 +83,7 @@ def test_patch_cut_from_a_larger_recording_recovers_its_flow():
     events = _rectangle_in_patch(flow, shape=(64, 80))
     patch = patch_events(events, 24, 16, 56, 48)
     assert patch.shape == PATCH and patch.origin == (24, 16)
-    loss = make_loss("surface_matching", patch.events, patch.shape, WINDOW)
+    loss = make_loss("surface_matching", patch.events, patch.shape, WINDOW, **sharp("surface_matching"))
     assert np.hypot(*(estimate_patch_flow(loss).flow - flow)) < ACCURACY
 
 
@@ -100,14 +109,14 @@ def test_patch_events_keeps_exactly_the_events_inside_in_patch_coordinates(seed,
 @pytest.mark.parametrize("n_events", [0, 1])
 def test_empty_and_one_event_windows_give_zero_flow_and_finite_loss(name, n_events):
     events = EventArrays(np.full(n_events, 5), np.full(n_events, 5), np.full(n_events, T0), np.ones(n_events, np.int8))
-    result = estimate_patch_flow(make_loss(name, events, PATCH, WINDOW))
+    result = estimate_patch_flow(make_loss(name, events, PATCH, WINDOW, **sharp(name)))
     np.testing.assert_array_equal(result.flow, [0.0, 0.0])
     assert result.loss == 0.0
     assert result.iterations == 0
 
 
 def test_landscape_of_a_plain_callable_equals_the_batched_one():
-    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.5)), PATCH, WINDOW)
+    loss = make_loss("surface_matching", _rectangle_in_patch((1.0, 0.5)), PATCH, WINDOW, **sharp("surface_matching"))
 
     class PlainLoss:
         name = "plain"

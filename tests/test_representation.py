@@ -35,7 +35,7 @@ def test_time_surface_holds_latest_event_per_polarity_and_nan_elsewhere():
     events = EventArrays(
         np.array([1, 1, 1, 2]), np.array([0, 0, 0, 1]), np.array([0.01, 0.03, 0.02, 0.04]), np.array([1, 1, -1, -1], np.int8),
     )
-    surfaces = time_surfaces(events, (2, 3), t_ref=0.05, tau=0.05)
+    surfaces = time_surfaces(events, (2, 3), t_ref=0.05, tau=0.05, variant="paper")
     assert surfaces.values[0, 0, 1] == pytest.approx(0.03 - 0.05)
     assert surfaces.values[1, 0, 1] == pytest.approx(0.02 - 0.05)
     assert surfaces.values[1, 1, 2] == pytest.approx(0.04 - 0.05)
@@ -44,7 +44,7 @@ def test_time_surface_holds_latest_event_per_polarity_and_nan_elsewhere():
 
 def test_time_surface_window_is_open_at_start_and_closed_at_reference():
     events = EventArrays(np.array([0, 1]), np.array([0, 0]), np.array([0.0, 0.05]), np.array([1, 1], np.int8))
-    surfaces = time_surfaces(events, (1, 2), t_ref=0.05, tau=0.05)
+    surfaces = time_surfaces(events, (1, 2), t_ref=0.05, tau=0.05, variant="paper")
     assert np.isnan(surfaces.values[0, 0, 0])  # t = t_ref - tau is outside
     assert surfaces.values[0, 0, 1] == 0.0  # t = t_ref is inside
 

@@ -5,11 +5,17 @@ reference ``t0``, window ``tau`` and shift ``dt`` (seconds, ``0 < dt < tau``)
 -- and is then a function of the flow alone, in px per ``dt``:
 
 * ``"surface_matching"``: ``S`` at ``t0`` from the events of ``(t0 - tau, t0]``
-  and ``S'`` at ``t0 + dt`` from those of ``(t0 + dt - tau, t0 + dt]``;
-  options ``rho`` (``"l1"``, ``"charbonnier"``, ``"l2"``) and ``normalise``.
+  and ``S'`` at ``t0 + dt`` from those of ``(t0 + dt - tau, t0 + dt]``
+  (:func:`~estimator.representation.surface_pair`); options ``rho``
+  (``"l1"``, ``"charbonnier"``, ``"l2"``), ``normalise`` and ``variant``
+  (a name of :data:`~estimator.representation.SURFACE_VARIANTS` or a
+  :class:`~estimator.representation.SurfaceVariant`, default
+  :data:`~estimator.representation.DEFAULT_SURFACE_VARIANT`).
   See :mod:`estimator.losses.surface_matching`.
 * ``"variance"``: the events of ``(t0 - tau, t0 + dt]`` warped to ``t0``;
-  option ``sigma`` (px, default :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
+  options ``sigma`` (px, default :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`)
+  and ``splat`` (``"bilinear"`` or ``"gaussian"``, default
+  :data:`~estimator.splat.DEFAULT_SPLAT`; see :mod:`estimator.splat`).
   See :mod:`estimator.losses.variance`.
 
 New losses join with the :func:`register_loss` decorator; :func:`loss_options`
@@ -26,7 +32,8 @@ import numpy as np
 from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.losses.surface_matching import SurfaceMatchingLoss
 from estimator.losses.variance import VarianceLoss
-from estimator.representation import as_shape, time_surfaces
+from estimator.representation import DEFAULT_SURFACE_VARIANT, SurfaceVariant, as_shape, surface_pair
+from estimator.splat import DEFAULT_SPLAT
 from estimator.window import Window, require_window
 
 __all__ = ["LOSSES", "GridLoss", "Loss", "available_losses", "loss_options", "make_loss", "register_loss"]
@@ -132,16 +139,18 @@ def make_loss(name: str, events: Any, shape: tuple[int, int], window: Window, **
 @register_loss("surface_matching")
 def _surface_matching(
     events: Any, shape: tuple[int, int], window: Window, rho: str = "l1", normalise: bool = False,
+    variant: str | SurfaceVariant = DEFAULT_SURFACE_VARIANT,
 ) -> SurfaceMatchingLoss:
-    surface = time_surfaces(events, shape, t_ref=window.t0, tau=window.tau)
-    shifted = time_surfaces(events, shape, t_ref=window.end, tau=window.tau)
+    surface, shifted = surface_pair(events, shape, window, variant)
     return SurfaceMatchingLoss(surface, shifted, rho=rho, normalise=normalise)
 
 
 @register_loss("variance")
 def _variance(
     events: Any, shape: tuple[int, int], window: Window, sigma: float = DEFAULT_VARIANCE_SIGMA,
+    splat: str = DEFAULT_SPLAT,
 ) -> VarianceLoss:
     return VarianceLoss(
         events, shape, t_ref=window.t0, dt=window.dt, t_start=window.start, t_end=window.end, sigma=sigma,
+        splat=splat,
     )

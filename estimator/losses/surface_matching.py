@@ -1,26 +1,34 @@
 """The surface-matching loss of Nagata, Sekikawa and Aoki (Sensors 2021).
 
 For time surfaces ``S_p`` at ``t0`` and ``S'_p`` at ``t0 + dt`` (both relative
-to their own reference time) and a flow ``u`` in px per ``dt``,
+to their own reference time, read by one
+:class:`~estimator.representation.SurfaceVariant`) and a flow ``u`` in px per ``dt``,
 
     L(u) = sum_p sum_x rho(S'_p(x + u(x)) - S_p(x)),
 
-with ``S'_p`` sampled bilinearly. A term ``(p, x)`` takes part when
+with ``S'_p`` sampled bilinearly in the cell ``(i0, j0) = x + (floor(u),
+floor(v))`` with the weights from the fractions ``u - floor(u)``,
+``v - floor(v)`` (so the cell follows the flow alone, the same for every
+pixel of a single flow). Which terms ``(p, x)`` take part follows the
+variant's rule for undefined pixels:
 
-* ``S_p(x)`` is defined, and
-* with the cell ``(i0, j0) = x + (floor(u), floor(v))`` and the bilinear
-  weights from the fractions ``u - floor(u)``, ``v - floor(v)`` (so the cell
-  follows the flow alone, the same for every pixel of a single flow), all
-  four neighbours ``S'_p[j0 + {0, 1}, i0 + {0, 1}]`` lie in the image and
-  are defined -- even a neighbour whose bilinear weight is zero.
+* ``undefined="masked"`` (the paper's ``"paper"``, and
+  ``"normalised_convolution"``): ``S_p(x)`` is defined and all four
+  neighbours ``S'_p[j0 + {0, 1}, i0 + {0, 1}]`` lie in the image and are
+  defined -- even a neighbour whose bilinear weight is zero. Within one
+  pixel cell of ``x + u(x)`` the set of terms is fixed and ``L`` is smooth;
+  it jumps where ``x + u(x)`` crosses a pixel row or column and the set of
+  terms changes. The sum rewards flows that push terms out of the set (off
+  the defined pixels or the image): measured, this gives dozens of local
+  minima on photographs.
+* ``undefined="oldest"`` (every ``"filled..."`` variant): every pixel of the
+  image takes part, and a neighbour beyond the image reads the nearest
+  image pixel (the border is replicated). ``L`` is then continuous in
+  ``u`` everywhere, smooth inside each cell.
 
-Within one pixel cell of ``x + u(x)`` the set of terms is fixed and every term
-is a smooth function of ``u``, so ``L`` is smooth there and finite everywhere;
-it jumps where ``x + u(x)`` crosses a pixel row or column and the set of
-terms changes. The gradient is the exact derivative of the bilinear
-interpolant inside the cell ``(i0, j0)``: at a cell border it is the one-sided
-derivative from that cell. A window where no term takes part has loss 0.0
-and zero gradient.
+The gradient is the exact derivative of the bilinear interpolant inside the
+cell ``(i0, j0)``: at a cell border it is the one-sided derivative from that
+cell. A window where no term takes part has loss 0.0 and zero gradient.
 
 The sum is the paper's loss. ``normalise=True`` divides the value and the
 gradient by the number of terms taking part (a mean, which does not reward
@@ -49,15 +57,17 @@ class SurfaceMatchingLoss:
     surface : TimeSurfaces
         ``S``, built at ``t0``.
     shifted : TimeSurfaces
-        ``S'``, built at ``t0 + dt`` with the same window, same shape.
+        ``S'``, built at ``t0 + dt`` with the same window, same shape and the
+        same :class:`~estimator.representation.SurfaceVariant`, whose
+        ``undefined`` rule decides which terms take part (module docstring).
     rho : str
         Robust penalty by name, see :mod:`estimator.losses.robust` (keyword only, like ``normalise``).
     normalise : bool
         Divide by the number of terms taking part (default: the paper's sum).
 
     Calling it with a flow ``(2,)`` or ``(H, W, 2)`` in px per ``dt`` returns
-    ``(loss, gradient)``, the gradient shaped like the flow and in seconds
-    (of ``rho``'s argument) per pixel.
+    ``(loss, gradient)``, the gradient shaped like the flow and in the unit
+    of the surfaces (seconds, or ``tau`` with ``normalise_time``) per pixel.
     """
 
     name = "surface_matching"
@@ -70,9 +80,15 @@ class SurfaceMatchingLoss:
                 raise TypeError(f"{label} must be a TimeSurfaces, got {type(s).__name__}")
         if surface.shape != shifted.shape:
             raise ValueError(f"surface and shifted must have the same shape, got {surface.shape} and {shifted.shape}")
+        if surface.variant != shifted.variant:
+            raise ValueError(
+                f"surface and shifted must follow the same variant, got {surface.variant} and {shifted.variant}"
+            )
         self.rho = get_rho(rho)
         self.normalise = bool(normalise)
+        self.variant = surface.variant
         self.shape = surface.shape
+        self._extend = surface.variant.extends_border
         self._surface = np.ascontiguousarray(surface.values)
         self._shifted = np.ascontiguousarray(shifted.values)
         channel, row, col = np.nonzero(surface.defined)
@@ -86,7 +102,7 @@ class SurfaceMatchingLoss:
         if u.ndim == 1:
             grad = np.zeros(2)
             value, terms = _single_flow_kernel(
-                self._surface, self._shifted, u[0], u[1], self.rho.kind, self.rho.eps, grad,
+                self._surface, self._shifted, u[0], u[1], self._extend, self.rho.kind, self.rho.eps, grad,
             )
             return self._normalised(value, grad, terms)
         flow_x = np.ascontiguousarray(u[self._row, self._col, 0])
@@ -95,7 +111,7 @@ class SurfaceMatchingLoss:
         grad_y = np.zeros_like(flow_y)
         value, terms = _per_pixel_kernel(
             self._channel, self._row, self._col, self._value, self._shifted,
-            flow_x, flow_y, self.rho.kind, self.rho.eps, grad_x, grad_y,
+            flow_x, flow_y, self._extend, self.rho.kind, self.rho.eps, grad_x, grad_y,
         )
         h, w = self.shape
         pixel = self._row * w + self._col
@@ -116,7 +132,7 @@ class SurfaceMatchingLoss:
         int_v, frac_v, which_v = _split_offsets(grid_v, h)
         out = np.empty((int_v.shape[0], int_u.shape[0]))
         _grid_kernel(
-            self._surface, self._shifted, int_u, frac_u, which_u, int_v, frac_v, which_v,
+            self._surface, self._shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, self._extend,
             self.rho.kind, self.rho.eps, self.normalise, out,
         )
         return out
@@ -130,7 +146,8 @@ def _split_offsets(grid: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray,
     """Integer parts (int64), distinct fractional parts, and each flow's fraction index.
 
     Integer parts are clipped to ``[-size, size]``: a shift of a whole image
-    size or more leaves no term either way.
+    size or more leaves no term (masked), or reads the border alone whatever
+    the fraction (replicated border), either way.
     """
     g = np.asarray(grid, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(g)):
@@ -149,9 +166,9 @@ def surface_matching_loss(
     Parameters
     ----------
     surface : TimeSurfaces
-        ``S`` at ``t0``, values (2, H, W) seconds relative to ``t0``, NaN where undefined.
+        ``S`` at ``t0``, values (2, H, W) relative to ``t0`` (NaN where undefined).
     shifted : TimeSurfaces
-        ``S'`` at ``t0 + dt``, same shape.
+        ``S'`` at ``t0 + dt``, same shape and variant.
     flow : (2,) or (H, W, 2) array_like
         Flow in px per ``dt``: one for the whole image (patch) or one per pixel ``[y, x]``.
     rho : str
@@ -198,17 +215,43 @@ def _row_terms(kind, eps, top, bottom, surface_row, fx, fy):
     return total, terms, grad_u, grad_v
 
 
+@numba.njit(cache=True, nogil=True)
+def _replicated_row(row, start, out):
+    """``out[k] = row[clamp(start + k, 0, len(row) - 1)]``: a row read past its ends by replication."""
+    w = row.shape[0]
+    for k in range(out.shape[0]):
+        out[k] = row[min(max(start + k, 0), w - 1)]
+
+
 @numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
-def _single_flow_kernel(surface, shifted, u, v, kind, eps, grad):
+def _single_flow_kernel(surface, shifted, u, v, extend, kind, eps, grad):
     """Loss and number of terms for one flow (u, v); gradient into ``grad`` (2,).
 
     One flow gives every pixel the same cell offset ``floor(u), floor(v)`` and
-    the same bilinear weights, so the sum runs over contiguous row slices.
+    the same bilinear weights, so the sum runs over contiguous row slices
+    (with ``extend``, over every pixel, the rows read by replication past the border).
     """
     n_channels, h, w = surface.shape
     total = 0.0
     terms = 0.0
     grad[:] = 0.0
+    if extend:
+        iu = int(np.floor(min(max(u, -w), float(w))))  # beyond, only the border is read: the same value
+        iv = int(np.floor(min(max(v, -h), float(h))))
+        fx = u - np.floor(u)
+        fy = v - np.floor(v)
+        top = np.empty(w + 1)
+        bottom = np.empty(w + 1)
+        for c in range(n_channels):
+            for y in range(h):
+                _replicated_row(shifted[c, min(max(y + iv, 0), h - 1)], iu, top)
+                _replicated_row(shifted[c, min(max(y + iv + 1, 0), h - 1)], iu, bottom)
+                row_total, row_terms, row_u, row_v = _row_terms(kind, eps, top, bottom, surface[c, y], fx, fy)
+                total += row_total
+                terms += row_terms
+                grad[0] += row_u
+                grad[1] += row_v
+        return total, terms
     if not (-w < u < w and -h < v < h):  # no term; also keeps int() below in range
         return total, terms
     iu = int(np.floor(u))
@@ -233,34 +276,43 @@ def _single_flow_kernel(surface, shifted, u, v, kind, eps, grad):
 
 
 @numba.njit(cache=True, nogil=True)
-def _interpolate_padded(shifted, fx, fy, ix0, iy0, padded):
-    """``padded[c, j, i]``: bilinear ``S'_c`` at ``(i + ix0 + fx, j + iy0 + fy)``, NaN where a neighbour is missing."""
+def _interpolate_padded(shifted, fx, fy, ix0, iy0, extend, padded):
+    """``padded[c, j, i]``: bilinear ``S'_c`` at ``(i + ix0 + fx, j + iy0 + fy)``.
+
+    A neighbour beyond the image is NaN, or with ``extend`` the nearest image pixel.
+    """
     h, w = shifted.shape[1], shifted.shape[2]
     for c in range(padded.shape[0]):
         for j in range(padded.shape[1]):
             j0 = j + iy0
             for i in range(padded.shape[2]):
                 i0 = i + ix0
-                if j0 < 0 or i0 < 0 or j0 + 1 >= h or i0 + 1 >= w:
+                if extend:
+                    ja, jb = min(max(j0, 0), h - 1), min(max(j0 + 1, 0), h - 1)
+                    ia, ib = min(max(i0, 0), w - 1), min(max(i0 + 1, 0), w - 1)
+                elif j0 < 0 or i0 < 0 or j0 + 1 >= h or i0 + 1 >= w:
                     padded[c, j, i] = np.nan
                     continue
-                a = shifted[c, j0, i0]
-                b = shifted[c, j0, i0 + 1]
-                cc = shifted[c, j0 + 1, i0]
-                d = shifted[c, j0 + 1, i0 + 1]
+                else:
+                    ja, jb, ia, ib = j0, j0 + 1, i0, i0 + 1
+                a = shifted[c, ja, ia]
+                b = shifted[c, ja, ib]
+                cc = shifted[c, jb, ia]
+                d = shifted[c, jb, ib]
                 top = a + fx * (b - a)
                 bottom = cc + fx * (d - cc)
                 padded[c, j, i] = top + fy * (bottom - top)
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_SUM_FASTMATH, error_model="numpy")
-def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, kind, eps, normalise, out):
+def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_v, extend, kind, eps, normalise,
+                 out):
     n_channels, h, w = surface.shape
     ix0, iy0 = int_u.min(), int_v.min()
     padded = np.empty((n_channels, h + int_v.max() - iy0, w + int_u.max() - ix0))
     for a in range(frac_v.shape[0]):
         for b in range(frac_u.shape[0]):
-            _interpolate_padded(shifted, frac_u[b], frac_v[a], ix0, iy0, padded)
+            _interpolate_padded(shifted, frac_u[b], frac_v[a], ix0, iy0, extend, padded)
             for jv in range(int_v.shape[0]):
                 if which_v[jv] != a:
                     continue
@@ -282,7 +334,7 @@ def _grid_kernel(surface, shifted, int_u, frac_u, which_u, int_v, frac_v, which_
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, eps, grad_x, grad_y):
+def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, extend, kind, eps, grad_x, grad_y):
     """Loss and number of terms for a flow per term ``k`` (at pixel ``row[k], col[k]``)."""
     h, w = shifted.shape[1], shifted.shape[2]
     total = 0.0
@@ -290,17 +342,24 @@ def _per_pixel_kernel(channel, row, col, value, shifted, flow_x, flow_y, kind, e
     for k in range(value.shape[0]):
         whole_u = np.floor(flow_x[k])
         whole_v = np.floor(flow_y[k])
-        if not (0 <= col[k] + whole_u < w - 1 and 0 <= row[k] + whole_v < h - 1):
-            continue
-        i0 = col[k] + int(whole_u)
-        j0 = row[k] + int(whole_v)
         fx = flow_x[k] - whole_u
         fy = flow_y[k] - whole_v
+        if extend:  # clamp first: beyond the image only the border is read
+            i0 = int(min(max(col[k] + whole_u, -1.0), float(w)))
+            j0 = int(min(max(row[k] + whole_v, -1.0), float(h)))
+            ia, ib = min(max(i0, 0), w - 1), min(max(i0 + 1, 0), w - 1)
+            ja, jb = min(max(j0, 0), h - 1), min(max(j0 + 1, 0), h - 1)
+        elif not (0 <= col[k] + whole_u < w - 1 and 0 <= row[k] + whole_v < h - 1):
+            continue
+        else:
+            ia = col[k] + int(whole_u)
+            ja = row[k] + int(whole_v)
+            ib, jb = ia + 1, ja + 1
         c = channel[k]
-        a = shifted[c, j0, i0]
-        b = shifted[c, j0, i0 + 1]
-        cc = shifted[c, j0 + 1, i0]
-        d = shifted[c, j0 + 1, i0 + 1]
+        a = shifted[c, ja, ia]
+        b = shifted[c, ja, ib]
+        cc = shifted[c, jb, ia]
+        d = shifted[c, jb, ib]
         top = a + fx * (b - a)
         bottom = cc + fx * (d - cc)
         r = top + fy * (bottom - top) - value[k]

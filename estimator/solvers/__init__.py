@@ -2,7 +2,8 @@
 
 * :mod:`estimator.solvers.patch`: one flow per patch, grid search and quasi-Newton refinement.
 * :mod:`estimator.solvers.dense_surface_matching`: the paper's dense method, TV-L1 primal-dual
-  on the linearised time-surface residuals, warps, coarse to fine.
+  on the linearised time-surface residuals, warps, coarse to fine, on the time-surface variant
+  ``DenseParams(variant=...)`` (:data:`estimator.representation.SURFACE_VARIANTS`).
 * :mod:`estimator.solvers.dense_variance`: the contrast-maximisation baseline made dense with
   the same TV term, by proximal gradient.
 * :mod:`estimator.solvers.tv`: the shared TV and primal-dual building blocks and pyramid helpers.

@@ -2,41 +2,82 @@
 
 Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
 
-    E(u) = sum_p sum_x |S'_p(x + u(x)) - S_p(x)| + lambda_tv * TV(u),
+    E(u) = sum_p sum_x |S'_p(x + u(x)) - S_p(x)| + lambda_tv * TV_1(u),
 
 where ``S_p`` is the time surface of polarity ``p`` at ``t0`` (events of
 ``(t0 - tau, t0]``) and ``S'_p`` the one at ``t0 + dt`` (events of
 ``(t0 + dt - tau, t0 + dt]``), for a :class:`~estimator.window.Window`
 ``(t0, tau, dt)`` (Nagata, Sekikawa and Aoki, Sensors 21(4):1150,
-2021), both divided by ``dt`` so residuals are in units of ``dt`` and
-``lambda_tv`` weighs one pixel of flow difference against one ``dt`` of
-time-surface mismatch. ``TV`` is :func:`estimator.solvers.tv.tv_norm`.
+2021), read by the time-surface variant ``params.variant``
+(:data:`~estimator.representation.SURFACE_VARIANTS`: what an undefined pixel
+holds, smoothing) and expressed in units of ``dt`` (whatever the variant's
+own unit) so that ``lambda_tv`` weighs one pixel of flow difference against
+one ``dt`` of time-surface mismatch. ``TV_1`` is the anisotropic total variation
+:func:`estimator.solvers.tv.anisotropic_tv_norm`, a sum over the edges
+between neighbouring pixels: unlike the isotropic norm of forward
+differences it is the same for a mirrored or rotated field.
 
 The scheme is the primal-dual TV-L1 of Zach, Pock and Bischof ("A duality
 based approach for realtime TV-L1 optical flow", DAGM 2007) in the
 Chambolle-Pock form (see :mod:`estimator.solvers.tv`):
 
-* coarse to fine over a pyramid of time surfaces
-  (:func:`~estimator.solvers.tv.masked_downsample`: each coarse pixel is the
-  mean of its *defined* fine pixels, undefined where none is; see there why
-  the mean and not min or max), starting from zero flow at the coarsest
-  level; the flow is carried down by :func:`~estimator.solvers.tv.upsample_flow`;
+* the problem is solved on the *region* of the window's events: their
+  bounding box grown by the variant's smoothing radius plus one pixel,
+  rounded out to multiples of the coarsest pyramid step
+  (:func:`coarsest_step`, counted from the image origin) and clipped to the
+  image. Outside it no pixel has a data term that depends on the flow, and
+  the flow is continued from the region's border (nearest pixel). So the
+  result depends on where the events are, not on how much empty frame
+  surrounds them: moving the events by a multiple of the coarsest step
+  moves the flow with them, bit for bit, as long as the region stays inside
+  the image;
+* coarse to fine over a pyramid of time surfaces: each finer level is
+  blurred by a Gaussian of ``pyramid_sigma / pyramid_scale`` fine px, then
+  downsampled by the mean of its defined values
+  (:func:`~estimator.solvers.tv.smoothed_downsample`; without the blur a
+  texture finer than a coarse pixel folds into a false slow pattern and
+  sends the flow far off: bars of 8 px period at 0.4 rad moving 2.5 px per
+  dt came out at 5.2 px per dt with 3 levels), starting from zero flow at
+  the coarsest level; the flow is carried down by
+  :func:`~estimator.solvers.tv.upsample_flow`. Masked variants
+  (``undefined="masked"``) are downsampled by block means alone, as before:
+  blurred over their defined pixels only, the times of different edges mix
+  across the gaps, and on the catalogue's checkerboard (moving along x, so
+  ``v`` is seen only where the masks end) ``v`` drifted by 0.66 px per dt;
 * at each level, ``n_warps`` times: linearise ``S'_p`` around the current
   flow ``u0``, ``rho_p(u) = S'_p(x + u0) + grad S'_p(x + u0) . (u - u0) - S_p(x)``
   (bilinear samples of ``S'_p`` and of its central-difference gradient);
 * then ``n_iterations`` (more at coarser levels, see
   :data:`DEFAULT_COARSE_ITERATION_FACTOR`) primal-dual steps: dual ascent on
-  ``grad u_bar`` with projection onto the disc of radius ``lambda_tv``,
-  primal step ``w = u + tau_primal div p`` followed by the exact proximal
-  map of ``sum_p |rho_p(u)|``, over-relaxation by ``theta``.
+  ``grad u_bar`` clipped to the box ``[-lambda_tv, lambda_tv]``, primal step
+  ``w = u + tau_primal div p`` followed by the exact proximal map of
+  ``sum_p |rho_p(u)|``, over-relaxation by ``theta``;
+* finally the objective ``E`` at full resolution, its data energy
+  ``sum_p sum_x |S'_p(x + u(x)) - S_p(x)|`` not linearised, of the result is
+  compared with that of the zero field and of the coarse start (the flow the
+  finest level started from), and the least of the three is returned, in
+  this order on ties; ``info["selected"]`` says which (``"solution"``,
+  ``"coarse_start"``, ``"zero"``), ``info["data_energy"]`` and
+  ``info["objective"]`` give the three values. The whole objective, not the
+  data energy alone: on sparse windows of smooth photographs (a few hundred
+  events) the solution overfits, with a data energy below the zero field's
+  and the truth's and an AEE twice the zero field's; its TV gives it away.
 
-Masks: the data term of polarity ``p`` at pixel ``x`` is active only where
-``S_p(x)`` is defined and the four pixels around ``x + u0`` that the
-bilinear sample of ``S'_p`` reads are all inside the sensor and defined
-(the gradient of ``S'_p`` is a central difference, one-sided where one
-neighbour is undefined). A pixel with neither term active has no data and
-takes its flow from its neighbours through TV alone. Masks are recomputed
-at every warp, since ``x + u0`` moves.
+Data terms follow the variant's rule for undefined pixels (as the loss,
+:mod:`estimator.losses.surface_matching`): with ``undefined="masked"`` the
+term of polarity ``p`` at pixel ``x`` needs ``S_p(x)`` defined and the
+pixels around ``x + u0`` that the bilinear sample of ``S'_p`` reads with a
+nonzero weight all inside the region and defined (unlike the loss, which
+asks for all four: at a whole-pixel position, such as the zero start, the
+solver then reads the same pixels for a mirrored window; the gradient of
+``S'_p`` is a central difference, one-sided where one neighbour is
+undefined); with ``undefined="oldest"``
+every pixel has both terms and a sample beyond the region reads its nearest
+pixel (its gradient across that border is zero). A term takes part in the
+proximal step only where its linearisation depends on the flow (``grad
+S'_p(x + u0) != 0``); a pixel with neither term takes its flow from its
+neighbours through TV alone. Terms are recomputed at every warp, since
+``x + u0`` moves.
 
 The proximal map of a sum of *two* absolute linear terms (both polarities)
 is not the single-term TV-L1 threshold. It is solved exactly
@@ -47,6 +88,14 @@ projection on its line; none zero: four sign pairs) gives one candidate,
 the first that meets this optimality condition is the unique minimiser
 (the objective is strictly convex), and under rounding the candidate of
 least objective is taken. The crossing is precomputed once per warp.
+
+Symmetries: swapping the polarities or reordering the events gives the same
+flow bit for bit; a constant added to every timestamp and to ``t0`` changes
+it only through the rounding of the timestamps (times are taken relative to
+``t0`` first, see :func:`~estimator.representation.surface_pair`); mirroring
+or rotating the events by 90 degrees mirrors or rotates the flow up to
+rounding when the image sides are multiples of the coarsest step (otherwise
+the last block of each level is partial on one side only).
 
 Kernels are numba loops over rows; the iteration kernels run in parallel
 (one band of rows per thread, each row written by one thread only, so the
@@ -64,15 +113,26 @@ from typing import Any
 import numba
 import numpy as np
 
-from estimator.representation import as_event_arrays, as_shape, time_surfaces
+from estimator.representation import (
+    DEFAULT_SURFACE_VARIANT,
+    SURFACE_VARIANTS,
+    SurfaceVariant,
+    as_shape,
+    available_surface_variants,
+    raw_surface_pair,
+    read_by_variant,
+    select_window,
+    surface_variant,
+)
 from estimator.solvers.tv import (
     GRADIENT_NORM_SQUARED,
-    band_count,
-    _use_parallel,
+    _box_dual_ascent_kernel,
     _divergence_of,
-    _dual_ascent_kernel,
-    masked_downsample,
+    _use_parallel,
+    anisotropic_tv_norm,
+    band_count,
     pyramid_shapes,
+    smoothed_downsample,
     upsample_flow,
 )
 from estimator.window import Window, require_window
@@ -81,6 +141,7 @@ __all__ = [
     "DEFAULT_LAMBDA_TV",
     "DenseParams",
     "DenseResult",
+    "coarsest_step",
     "dense_surface_matching_flow",
     "prox_two_abs_linear",
 ]
@@ -100,9 +161,12 @@ DEFAULT_N_ITERATIONS = 10
 
 With 4 warps and :data:`DEFAULT_COARSE_ITERATION_FACTOR` the AEE on the
 analytic checkerboards and rectangles is 0.012 to 0.06 px per dt (the worst
-on a large untextured rectangle, where TV must fill the aperture), for
-about 100 ms per 346 x 260 window (benchmarks/bench_dense.py); 3 warps are
-a quarter faster and about twice as far off on that rectangle."""
+on a large untextured rectangle, where TV must fill the aperture); on one
+thread of the project's 2-core machine, the 346 x 260 window of
+benchmarks/bench_dense.py (a textured rectangle) takes 54 ms with the
+``"paper"`` variant and 85 ms with ``"filled_gaussian"``, a frame full of
+texture 155 and 188 ms; 3 warps are a quarter faster and about twice as far
+off on that rectangle."""
 
 DEFAULT_N_LEVELS = 4
 """Pyramid levels: the coarsest, at 1/8, still sees flows of several px per dt as under one pixel."""
@@ -118,11 +182,29 @@ factor 2 doubles the total cost at most)."""
 DEFAULT_PYRAMID_SCALE = 0.5
 """Size ratio between consecutive pyramid levels."""
 
+DEFAULT_PYRAMID_SIGMA = 0.5
+"""Anti-aliasing blur before each downsampling, in px of the *coarser* level: a Gaussian of
+``0.5 / scale`` fine px (1 px at scale 0.5), the ``1 / (2 scale)`` of classical TV-L1 pyramids.
+
+Measured on a grating of 8 px period moving 2.5 px per dt, with 4 levels: block means alone
+returned 17.8 px per dt."""
+
 DEFAULT_STEP = 1.0 / math.sqrt(GRADIENT_NORM_SQUARED)
-"""Primal and dual step sizes: ``tau * sigma * 8 = 1``, the largest that converges."""
+"""Primal and dual step sizes: ``tau * sigma * 8 = 1``, the largest that converges (``||grad||^2 <= 8``;
+the anisotropic TV has the same operator, only its dual set is a box)."""
 
 DEFAULT_THETA = 1.0
 """Over-relaxation of the primal-dual scheme (1 is Chambolle-Pock's choice)."""
+
+REGION_MARGIN = 1
+"""Pixels added around the events' bounding box, beyond the variant's smoothing radius: the
+bilinear samples and central differences of a pixel reach one pixel further."""
+
+MIN_EVENTS = 2
+"""Fewest events in the window for a flow estimate: with fewer the flow is zero."""
+
+SELECTION_ORDER = ("solution", "coarse_start", "zero")
+"""Candidates of the final check, in the order that wins ties (see the module docstring)."""
 
 TERM_DTYPE = np.float32
 """Storage of the linearised data terms during a warp: they are read at every
@@ -152,10 +234,17 @@ class DenseParams:
         iterations per warp, ``factor >= 1``.
     pyramid_scale : float
         Size ratio between levels, in (0, 1).
+    pyramid_sigma : float
+        Anti-aliasing Gaussian before each downsampling, in px of the coarser
+        level, ``>= 0`` (0: block means alone); see :data:`DEFAULT_PYRAMID_SIGMA`.
+        Masked variants are not blurred (module docstring).
     theta : float
         Over-relaxation, in [0, 1].
     tau_primal, sigma_dual : float
         Step sizes, positive with ``tau_primal * sigma_dual * 8 <= 1``.
+    variant : str
+        Time-surface variant, a name of :data:`~estimator.representation.SURFACE_VARIANTS`
+        (default :data:`~estimator.representation.DEFAULT_SURFACE_VARIANT`).
     """
 
     lambda_tv: float = DEFAULT_LAMBDA_TV
@@ -164,9 +253,11 @@ class DenseParams:
     n_levels: int = DEFAULT_N_LEVELS
     coarse_iteration_factor: float = DEFAULT_COARSE_ITERATION_FACTOR
     pyramid_scale: float = DEFAULT_PYRAMID_SCALE
+    pyramid_sigma: float = DEFAULT_PYRAMID_SIGMA
     theta: float = DEFAULT_THETA
     tau_primal: float = DEFAULT_STEP
     sigma_dual: float = DEFAULT_STEP
+    variant: str = DEFAULT_SURFACE_VARIANT
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lambda_tv) and self.lambda_tv > 0):
@@ -179,6 +270,8 @@ class DenseParams:
             raise ValueError(f"coarse_iteration_factor must be a finite number >= 1, got {self.coarse_iteration_factor!r}")
         if not (0.0 < self.pyramid_scale < 1.0):
             raise ValueError(f"pyramid_scale must be in (0, 1), got {self.pyramid_scale!r}")
+        if not (math.isfinite(self.pyramid_sigma) and self.pyramid_sigma >= 0):
+            raise ValueError(f"pyramid_sigma must be a finite blur >= 0 px, got {self.pyramid_sigma!r}")
         if not (0.0 <= self.theta <= 1.0):
             raise ValueError(f"theta must be in [0, 1], got {self.theta!r}")
         for name in ("tau_primal", "sigma_dual"):
@@ -190,6 +283,8 @@ class DenseParams:
                 "step sizes must satisfy tau_primal * sigma_dual * 8 <= 1 to converge, got "
                 f"tau_primal={self.tau_primal!r}, sigma_dual={self.sigma_dual!r}"
             )
+        if not isinstance(self.variant, str) or self.variant not in SURFACE_VARIANTS:
+            raise ValueError(f"variant must be one of {available_surface_variants()}, got {self.variant!r}")
 
 
 @dataclass
@@ -201,8 +296,8 @@ class DenseResult:
     flow : (H, W, 2) float64
         Flow in pixels per ``dt``, ``[..., 0]`` along x.
     data_mask : (H, W) bool
-        Pixels with a data term at the last step at full resolution; the
-        others got their flow from TV alone.
+        Pixels with a data term that depends on the flow, at full resolution,
+        for the returned flow; the others got their flow from TV alone.
     info : dict
         ``level_shapes`` (finest first), ``total_iterations`` (primal-dual
         iterations, all levels), timings in seconds and solver-specific entries.
@@ -260,7 +355,11 @@ def _prox_two(w0, w1, a10, a11, b1, a20, a21, b2, step):
     meets the optimality condition is returned; should rounding make every
     check fail, the candidate of least objective is (the minimiser is one
     of them). Parallel lines that coincide are covered by the projections.
+    The two terms are first put in lexicographic order of ``(a, b)``, so the
+    result does not depend on which polarity is which, to the last bit.
     """
+    if (a20, a21, b2) < (a10, a11, b1):  # one order for both: swapping the terms changes no rounding
+        a10, a11, b1, a20, a21, b2 = a20, a21, b2, a10, a11, b1
     g1 = a10 * a10 + a11 * a11
     g2 = a20 * a20 + a21 * a21
     det = a10 * a21 - a11 * a20
@@ -402,8 +501,34 @@ def prox_two_abs_linear(
 
 
 @numba.njit(cache=True, nogil=True)
-def _surface_gradient_kernel(surface, grad):
-    """Central differences of each channel, one-sided next to undefined pixels, 0 if isolated."""
+def _neighbour(surface, ch, y, x, extend):
+    """``surface[ch, y, x]``; beyond the array the nearest pixel (``extend``) or NaN."""
+    h, w = surface.shape[1], surface.shape[2]
+    if extend:
+        return surface[ch, min(max(y, 0), h - 1), min(max(x, 0), w - 1)]
+    if x < 0 or y < 0 or x >= w or y >= h:
+        return np.nan
+    return surface[ch, y, x]
+
+
+@numba.njit(cache=True, nogil=True)
+def _one_derivative(before, centre, after):
+    """Central difference, one-sided where one neighbour is NaN, 0 where both are."""
+    if before == before and after == after:
+        return 0.5 * (after - before)
+    if after == after:
+        return after - centre
+    if before == before:
+        return centre - before
+    return 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _surface_gradient_kernel(surface, extend, grad):
+    """Central differences of each channel, one-sided next to undefined pixels, 0 if isolated or undefined.
+
+    Beyond the array a neighbour is the nearest pixel (``extend``) or undefined.
+    """
     n_ch, h, w = surface.shape
     for ch in range(n_ch):
         for y in range(h):
@@ -412,57 +537,68 @@ def _surface_gradient_kernel(surface, grad):
                 gx = 0.0
                 gy = 0.0
                 if centre == centre:
-                    left = surface[ch, y, x - 1] if x > 0 else np.nan
-                    right = surface[ch, y, x + 1] if x < w - 1 else np.nan
-                    if left == left and right == right:
-                        gx = 0.5 * (right - left)
-                    elif right == right:
-                        gx = right - centre
-                    elif left == left:
-                        gx = centre - left
-                    up = surface[ch, y - 1, x] if y > 0 else np.nan
-                    down = surface[ch, y + 1, x] if y < h - 1 else np.nan
-                    if up == up and down == down:
-                        gy = 0.5 * (down - up)
-                    elif down == down:
-                        gy = down - centre
-                    elif up == up:
-                        gy = centre - up
+                    gx = _one_derivative(_neighbour(surface, ch, y, x - 1, extend), centre,
+                                         _neighbour(surface, ch, y, x + 1, extend))
+                    gy = _one_derivative(_neighbour(surface, ch, y - 1, x, extend), centre,
+                                         _neighbour(surface, ch, y + 1, x, extend))
                 grad[ch, y, x, 0] = gx
                 grad[ch, y, x, 1] = gy
 
 
 @numba.njit(cache=True, nogil=True)
-def _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y):
+def _bilinear_cell(px, py, h, w, extend):
+    """The cell read by a bilinear sample at ``(px, py)``: ``(ok, xa, xb, ya, yb, fx, fy, out_x, out_y)``.
+
+    Masked (``extend`` False): ``ok`` when all four pixels lie in the array.
+    Extended: always ``ok``, indices clamped to the array, and ``out_x``
+    (``out_y``) True where the sample lies beyond it along x (y), where the
+    sample does not change with x (y). Coordinates are clamped to
+    ``[-2, size + 1]`` first, so any finite flow is safe.
+    """
+    px = min(max(px, -2.0), w + 1.0)
+    py = min(max(py, -2.0), h + 1.0)
+    x0 = int(math.floor(px))
+    y0 = int(math.floor(py))
+    fx = px - x0
+    fy = py - y0
+    if extend:
+        return (True, min(max(x0, 0), w - 1), min(max(x0 + 1, 0), w - 1), min(max(y0, 0), h - 1),
+                min(max(y0 + 1, 0), h - 1), fx, fy, px < 0.0 or px > w - 1.0, py < 0.0 or py > h - 1.0)
+    xb = x0 + 1 if fx > 0.0 else x0  # a neighbour of weight 0 is not read: the same pixels for a mirrored sample
+    yb = y0 + 1 if fy > 0.0 else y0
+    ok = x0 >= 0 and y0 >= 0 and xb < w and yb < h
+    return ok, x0, xb, y0, yb, fx, fy, False, False
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearise_row(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, y):
     """Row ``y`` of :func:`_linearise_kernel`."""
     n_ch, h, w = surface.shape
     for x in range(w):
-        px = x + u0[y, x, 0]
-        py = y + u0[y, x, 1]
-        x0 = int(math.floor(px))
-        y0 = int(math.floor(py))
-        inside = x0 >= 0 and y0 >= 0 and x0 + 1 < w and y0 + 1 < h
-        fx = px - x0
-        fy = py - y0
+        ok, xa, xb, ya, yb, fx, fy, out_x, out_y = _bilinear_cell(x + u0[y, x, 0], y + u0[y, x, 1], h, w, extend)
+        w00 = (1 - fx) * (1 - fy)
+        w01 = fx * (1 - fy)
+        w10 = (1 - fx) * fy
+        w11 = fx * fy
         for ch in range(n_ch):
             s = surface[ch, y, x]
             on = False
-            if inside and s == s:
-                v00 = shifted[ch, y0, x0]
-                v01 = shifted[ch, y0, x0 + 1]
-                v10 = shifted[ch, y0 + 1, x0]
-                v11 = shifted[ch, y0 + 1, x0 + 1]
+            if ok and s == s:
+                v00 = shifted[ch, ya, xa]
+                v01 = shifted[ch, ya, xb]
+                v10 = shifted[ch, yb, xa]
+                v11 = shifted[ch, yb, xb]
                 if v00 == v00 and v01 == v01 and v10 == v10 and v11 == v11:
-                    on = True
-                    w00 = (1 - fx) * (1 - fy)
-                    w01 = fx * (1 - fy)
-                    w10 = (1 - fx) * fy
-                    w11 = fx * fy
                     value = w00 * v00 + w01 * v01 + w10 * v10 + w11 * v11
-                    g0 = (w00 * shifted_grad[ch, y0, x0, 0] + w01 * shifted_grad[ch, y0, x0 + 1, 0]
-                          + w10 * shifted_grad[ch, y0 + 1, x0, 0] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 0])
-                    g1 = (w00 * shifted_grad[ch, y0, x0, 1] + w01 * shifted_grad[ch, y0, x0 + 1, 1]
-                          + w10 * shifted_grad[ch, y0 + 1, x0, 1] + w11 * shifted_grad[ch, y0 + 1, x0 + 1, 1])
+                    g0 = 0.0
+                    g1 = 0.0
+                    if not out_x:
+                        g0 = (w00 * shifted_grad[ch, ya, xa, 0] + w01 * shifted_grad[ch, ya, xb, 0]
+                              + w10 * shifted_grad[ch, yb, xa, 0] + w11 * shifted_grad[ch, yb, xb, 0])
+                    if not out_y:
+                        g1 = (w00 * shifted_grad[ch, ya, xa, 1] + w01 * shifted_grad[ch, ya, xb, 1]
+                              + w10 * shifted_grad[ch, yb, xa, 1] + w11 * shifted_grad[ch, yb, xb, 1])
+                    on = g0 != 0.0 or g1 != 0.0
                     terms[y, x, ch, 0] = g0
                     terms[y, x, ch, 1] = g1
                     terms[y, x, ch, 2] = value - g0 * u0[y, x, 0] - g1 * u0[y, x, 1] - s
@@ -483,30 +619,53 @@ def _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, cros
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _linearise_parallel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands):
+def _linearise_parallel(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, n_bands):
     h = surface.shape[1]
     for band in numba.prange(n_bands):
         for y in range(band * h // n_bands, (band + 1) * h // n_bands):
-            _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y)
+            _linearise_row(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, y)
 
 
 @numba.njit(cache=True, nogil=True)
-def _linearise_kernel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands):
+def _linearise_kernel(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, n_bands):
     """Linearise ``S'_p(x + u) - S_p(x)`` around ``u0``: ``rho_p = a_p . u + b_p``.
 
-    Writes ``terms[y, x, p] = (a_p0, a_p1, b_p)``, ``active[y, x, p]`` and, where
-    both terms are active and their zero lines cross, ``crossing[y, x] =
-    (c0, c1, m00, m01, m10, m11)``: the crossing point ``c`` and ``M^-1 / step``
-    with ``M = [a_0 a_1]``, so that the multipliers of the prox at ``w`` are
-    ``m (w - c)`` (``crossing[y, x, 0]`` is NaN elsewhere). The terms stay
-    fixed for a warp, so this moves the divisions of the commonest case of
+    Writes ``terms[y, x, p] = (a_p0, a_p1, b_p)``, ``active[y, x, p]`` (the
+    term is defined and ``a_p != 0``) and, where both terms are active and
+    their zero lines cross, ``crossing[y, x] = (c0, c1, m00, m01, m10, m11)``:
+    the crossing point ``c`` and ``M^-1 / step`` with ``M = [a_0 a_1]``, so
+    that the multipliers of the prox at ``w`` are ``m (w - c)``
+    (``crossing[y, x, 0]`` is NaN elsewhere). The terms stay fixed for a
+    warp, so this moves the divisions of the commonest case of
     :func:`_prox_two` out of the iterations.
     """
     if _use_parallel(surface.shape[1], surface.shape[2], n_bands):
-        _linearise_parallel(surface, shifted, shifted_grad, u0, step, terms, active, crossing, n_bands)
+        _linearise_parallel(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, n_bands)
     else:
         for y in range(surface.shape[1]):
-            _linearise_row(surface, shifted, shifted_grad, u0, step, terms, active, crossing, y)
+            _linearise_row(surface, shifted, shifted_grad, u0, extend, step, terms, active, crossing, y)
+
+
+@numba.njit(cache=True, nogil=True)
+def _data_energy_kernel(surface, shifted, flow, extend, energy):
+    """``energy[p] = sum_x |S'_p(x + u(x)) - S_p(x)|`` over the defined terms, bilinear, not linearised."""
+    n_ch, h, w = surface.shape
+    for ch in range(n_ch):
+        total = 0.0
+        for y in range(h):
+            for x in range(w):
+                s = surface[ch, y, x]
+                if s != s:
+                    continue
+                ok, xa, xb, ya, yb, fx, fy, _, _ = _bilinear_cell(x + flow[y, x, 0], y + flow[y, x, 1], h, w, extend)
+                if not ok:
+                    continue
+                top = shifted[ch, ya, xa] + fx * (shifted[ch, ya, xb] - shifted[ch, ya, xa])
+                bottom = shifted[ch, yb, xa] + fx * (shifted[ch, yb, xb] - shifted[ch, yb, xa])
+                r = top + fy * (bottom - top) - s
+                if r == r:
+                    total += abs(r)
+        energy[ch] = total
 
 
 @numba.njit(cache=True, nogil=True)
@@ -571,24 +730,73 @@ def _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands):
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_level(surface, shifted, shifted_grad, u, p, u_bar, terms, active, crossing,
+def _solve_level(surface, shifted, shifted_grad, extend, u, p, u_bar, terms, active, crossing,
                  lambda_tv, n_warps, n_iterations, tau, sigma, theta, n_bands):
     for _ in range(n_warps):
-        _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing, n_bands)
+        _linearise_kernel(surface, shifted, shifted_grad, u, extend, tau, terms, active, crossing, n_bands)
         for _ in range(n_iterations):
-            _dual_ascent_kernel(u_bar, p, sigma, lambda_tv, n_bands)
+            _box_dual_ascent_kernel(u_bar, p, sigma, lambda_tv, n_bands)
             _primal_kernel(u, u_bar, p, terms, active, crossing, tau, theta, n_bands)
-    _linearise_kernel(surface, shifted, shifted_grad, u, tau, terms, active, crossing, n_bands)
 
 
 # --------------------------------------------------------------------------- public solver
 
 
-def _surface_pyramid(values: np.ndarray, shapes: list[tuple[int, int]], scale: float) -> list[np.ndarray]:
+def coarsest_step(params: DenseParams) -> int:
+    """Fine pixels per pixel of the coarsest level that ``params`` asks for: ``(1/scale)**(n_levels - 1)``.
+
+    The solver's region is rounded out to multiples of it (see the module
+    docstring). 1 where ``1 / pyramid_scale`` is not an integer: such levels
+    have no whole step.
+    """
+    ratio = 1.0 / params.pyramid_scale
+    whole = round(ratio)
+    if abs(ratio - whole) > 1e-9:
+        return 1
+    return int(whole) ** (params.n_levels - 1)
+
+
+def _region(x: np.ndarray, y: np.ndarray, shape: tuple[int, int], margin: int, step: int) -> tuple[slice, slice]:
+    """Rows and columns of the solver's region: the bounding box of pixels ``(x, y)`` grown by ``margin``,
+    rounded out to multiples of ``step`` and clipped to the image ``shape``."""
+    bounds = []
+    for low, high, size in ((int(y.min()), int(y.max()), shape[0]), (int(x.min()), int(x.max()), shape[1])):
+        start = (low - margin) // step * step
+        stop = -((-(high + 1 + margin)) // step) * step
+        bounds.append(slice(max(start, 0), min(stop, size)))
+    return bounds[0], bounds[1]
+
+
+def _region_levels(region_shape: tuple[int, int], shape: tuple[int, int], params: DenseParams) -> list[tuple[int, int]]:
+    """Shapes of the region's pyramid, finest first: as many levels as the whole image's
+    (:func:`~estimator.solvers.tv.pyramid_shapes`), each ``ceil(scale * size)`` of the one before."""
+    shapes = [region_shape]
+    for _ in pyramid_shapes(shape, params.n_levels, params.pyramid_scale)[1:]:
+        shapes.append(tuple(math.ceil(params.pyramid_scale * size) for size in shapes[-1]))
+    return shapes
+
+
+def _read_region(raw: np.ndarray, rows: slice, cols: slice, tau: float, variant: SurfaceVariant) -> np.ndarray:
+    """The region of raw latest times read by the variant as the whole image would be
+    (:func:`~estimator.representation.read_by_variant` on a crop reaching its radius further)."""
+    reach = variant.radius
+    top, left = max(rows.start - reach, 0), max(cols.start - reach, 0)
+    crop = raw[:, top:min(rows.stop + reach, raw.shape[1]), left:min(cols.stop + reach, raw.shape[2])]
+    read = read_by_variant(crop, tau, variant)
+    return np.ascontiguousarray(read[:, rows.start - top:rows.stop - top, cols.start - left:cols.stop - left])
+
+
+def _pyramid(values: np.ndarray, shapes: list[tuple[int, int]], scale: float, sigma: float) -> list[np.ndarray]:
     levels = [np.ascontiguousarray(values)]
     for _ in shapes[1:]:
-        levels.append(masked_downsample(levels[-1], scale))
+        levels.append(smoothed_downsample(levels[-1], scale, sigma))
     return levels
+
+
+def _continued(region_values: np.ndarray, rows: slice, cols: slice, shape: tuple[int, int]) -> np.ndarray:
+    """A region's (h, w, ...) values on the whole image, continued beyond the region by its nearest pixel."""
+    pad = [(rows.start, shape[0] - rows.stop), (cols.start, shape[1] - cols.stop)] + [(0, 0)] * (region_values.ndim - 2)
+    return np.pad(region_values, pad, mode="edge")
 
 
 def dense_surface_matching_flow(
@@ -606,15 +814,20 @@ def dense_surface_matching_flow(
     window : Window
         Reference time ``t0``, time-surface window ``tau`` and shift ``dt``, seconds.
     params : DenseParams, optional
-        Solver parameters (default ``DenseParams()``, the defaults documented in this module).
+        Solver parameters (default ``DenseParams()``, the defaults documented
+        in this module), the time-surface variant among them.
 
     Returns
     -------
     DenseResult
         ``flow`` (H, W, 2) float64 in px per ``dt``; ``data_mask`` (H, W) bool:
-        pixels with an active data term at the last linearisation at full
-        resolution (a subset of the pixels with events in the window).
-        Windows with no or a single event give zero flow and an empty mask.
+        pixels with a data term that depends on the flow, at full resolution,
+        for the returned flow. ``info``: ``variant``, ``region`` (rows and
+        columns ``[start, stop)`` the problem was solved on), ``level_shapes``,
+        ``level_iterations``, ``total_iterations``, ``selected``,
+        ``data_energy`` and ``objective`` (the final check, per candidate),
+        timings. Windows with fewer than
+        :data:`MIN_EVENTS` events give zero flow and an empty mask.
 
     Raises
     ------
@@ -630,42 +843,76 @@ def dense_surface_matching_flow(
     if not isinstance(params, DenseParams):
         raise TypeError(f"params must be a DenseParams, got {type(params).__name__}")
     start = time.perf_counter()
-    ev = as_event_arrays(events)
-    surface = time_surfaces(ev, (h, w), t_ref=window.t0, tau=window.tau).values / window.dt
-    shifted = time_surfaces(ev, (h, w), t_ref=window.end, tau=window.tau).values / window.dt
-    shapes = pyramid_shapes((h, w), params.n_levels, params.pyramid_scale)
-    surfaces = _surface_pyramid(surface, shapes, params.pyramid_scale)
-    shifteds = _surface_pyramid(shifted, shapes, params.pyramid_scale)
+    variant = surface_variant(params.variant)
+    ev = select_window(events, (h, w), t_start=window.start, t_end=window.end)
+    info: dict[str, Any] = {"variant": params.variant, "n_events": int(ev.t.shape[0])}
+    if ev.t.shape[0] < MIN_EVENTS:
+        info.update(level_shapes=[(h, w)], level_iterations=[0], total_iterations=0, selected="zero",
+                    total_s=time.perf_counter() - start)
+        return DenseResult(flow=np.zeros((h, w, 2)), data_mask=np.zeros((h, w), bool), info=info)
+
+    rows, cols = _region(ev.x, ev.y, (h, w), variant.radius + REGION_MARGIN, coarsest_step(params))
+    unit = (window.tau if variant.normalise_time else 1.0) / window.dt  # residuals in units of dt
+    shapes = _region_levels((rows.stop - rows.start, cols.stop - cols.start), (h, w), params)
+    sigma = params.pyramid_sigma / params.pyramid_scale if variant.extends_border else 0.0
+    surfaces, shifteds = (
+        _pyramid(_read_region(raw, rows, cols, window.tau, variant) * unit, shapes, params.pyramid_scale, sigma)
+        for raw in raw_surface_pair(ev, (h, w), window)
+    )
+    extend = variant.extends_border
     surfaces_done = time.perf_counter()
 
     level_seconds = []
     level_iterations = [round(params.n_iterations * params.coarse_iteration_factor ** lv) for lv in range(len(shapes))]
     n_bands = band_count()
     flow = np.zeros(shapes[-1] + (2,))
+    coarse_start = flow
     for level in range(len(shapes) - 1, -1, -1):
         level_start = time.perf_counter()
         lh, lw = shapes[level]
         if flow.shape[:2] != (lh, lw):
             flow = upsample_flow(flow, (lh, lw), params.pyramid_scale)
+        if level == 0:
+            coarse_start = flow.copy()
         shifted_grad = np.empty((2, lh, lw, 2))
-        _surface_gradient_kernel(shifteds[level], shifted_grad)
+        _surface_gradient_kernel(shifteds[level], extend, shifted_grad)
         terms = np.zeros((lh, lw, 2, 3), TERM_DTYPE)
         active = np.zeros((lh, lw, 2), np.bool_)
         crossing = np.empty((lh, lw, 6), TERM_DTYPE)
-        dual = np.zeros((lh, lw, 2, 2))
         _solve_level(
-            surfaces[level], shifteds[level], shifted_grad, flow, dual, flow.copy(), terms, active, crossing,
-            float(params.lambda_tv), int(params.n_warps), int(level_iterations[level]),
+            surfaces[level], shifteds[level], shifted_grad, extend, flow, np.zeros((lh, lw, 2, 2)), flow.copy(),
+            terms, active, crossing, float(params.lambda_tv), int(params.n_warps), int(level_iterations[level]),
             float(params.tau_primal), float(params.sigma_dual), float(params.theta), n_bands,
         )
         level_seconds.append(time.perf_counter() - level_start)
+
+    candidates = {"solution": flow, "coarse_start": coarse_start, "zero": np.zeros_like(flow)}
+    if len(shapes) == 1:
+        del candidates["coarse_start"]  # it is the zero field
+    energies = {}
+    objectives = {}
+    for name, candidate in candidates.items():
+        per_polarity = np.zeros(2)
+        _data_energy_kernel(surfaces[0], shifteds[0], candidate, extend, per_polarity)
+        energies[name] = float(per_polarity[0] + per_polarity[1])  # commutative: the same for swapped polarities
+        objectives[name] = energies[name] + params.lambda_tv * anisotropic_tv_norm(candidate)
+    selected = min(candidates, key=lambda name: (objectives[name], SELECTION_ORDER.index(name)))
+    flow = candidates[selected]
+    _linearise_kernel(surfaces[0], shifteds[0], shifted_grad, flow, extend, float(params.tau_primal),
+                      terms, active, crossing, n_bands)
+    data_mask = np.zeros((h, w), bool)
+    data_mask[rows, cols] = active.any(axis=2)
     end = time.perf_counter()
-    info = {
-        "level_shapes": shapes,
-        "level_iterations": level_iterations,
-        "total_iterations": params.n_warps * sum(level_iterations),
-        "surfaces_s": surfaces_done - start,
-        "level_s": level_seconds[::-1],
-        "total_s": end - start,
-    }
-    return DenseResult(flow=flow, data_mask=active.any(axis=2), info=info)
+    info.update(
+        region=((rows.start, rows.stop), (cols.start, cols.stop)),
+        level_shapes=shapes,
+        level_iterations=level_iterations,
+        total_iterations=params.n_warps * sum(level_iterations),
+        selected=selected,
+        data_energy=energies,
+        objective=objectives,
+        surfaces_s=surfaces_done - start,
+        level_s=level_seconds[::-1],
+        total_s=end - start,
+    )
+    return DenseResult(flow=_continued(flow, rows, cols, (h, w)), data_mask=data_mask, info=info)

@@ -6,7 +6,8 @@ Minimises, over a per-pixel flow ``u`` (H, W, 2) in pixels per ``dt``,
 
 where ``IWE(u)`` is the image of the events of ``(t0 - tau, t0 + dt]`` (a
 :class:`~estimator.window.Window`) warped to ``t0`` with each event's own
-pixel's flow, blurred by ``sigma`` px (default
+pixel's flow, splatted by ``splat`` (default :data:`~estimator.splat.DEFAULT_SPLAT`)
+with a Gaussian of ``sigma`` px (default
 :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`; the
 ``"variance"`` loss of :mod:`estimator.losses.registry`, the window of the
 paper's baseline). Dividing by ``Var(IWE(0))`` makes the data term
@@ -22,7 +23,17 @@ with the exact gradient of :func:`estimator.losses.variance.variance_loss`,
 the TV proximal map by :func:`estimator.solvers.tv.tv_denoise` (Chambolle-Pock
 on ROF, dual warm-started between steps) and the step ``s`` found by
 backtracking on the usual sufficient-decrease test (Beck and Teboulle,
-SIAM J. Imaging Sci. 2, 2009).
+SIAM J. Imaging Sci. 2, 2009). A trial step needs the data term's value
+only; its gradient is computed from the same image of warped events once
+the step is accepted (:class:`~estimator.losses.variance.BlockVarianceLoss`),
+so a rejected trial costs one pass over the events and an accepted one two.
+With the patch solver's grid search for the start (130 single flows) and
+its refinement, an estimate makes about 350 passes over the events, and
+the TV maps take a quarter to a third of the time: the time grows with the
+event count (measured on this project's 2-core machine, shared, bilinear
+splat: 0.75 to 0.9 s for the catalogue's brick and grass windows, 280 000
+and 410 000 events, 2.3 s for tilted_plane's 1.4 million; Gaussian splat
+5 to 7 s; ``benchmarks/bench_variance.py``).
 
 Coarse to fine, but in the flow only: at level ``l`` the flow is constant
 on blocks of fine pixels (the cells of :func:`estimator.solvers.tv.pyramid_shapes`,
@@ -50,7 +61,12 @@ is a compromise between them, and the dense steps either stall at a kink of
 the loss (the gradient is one-sided where events sit on pixel centres) or,
 from zero, collapse events; the variance loss's basin is a few tenths of a
 px per dt wide on sharp edges, so local steps cannot cross to the true
-flow. This is the baseline as specified, not a tuned competitor.
+flow. This is the baseline as specified, not a tuned competitor. With
+``splat="gaussian"`` the loss has no kinks to stall at, and on the
+catalogue's translating photographs the dense steps then move away from a
+better global start to a worse flow (brick 0.159 against 0.125 px per dt,
+grass 0.182 against 0.025): bilinear kinks on the true ``v = 0`` of those
+scenes hold the bilinear solver at its start.
 """
 
 from __future__ import annotations
@@ -64,7 +80,7 @@ import numpy as np
 
 from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.losses.registry import make_loss
-from estimator.losses.variance import MIN_EVENTS
+from estimator.losses.variance import MIN_EVENTS, BlockVarianceLoss
 from estimator.representation import as_shape, select_window
 from estimator.solvers.dense_surface_matching import DenseResult
 from estimator.solvers.patch import (
@@ -74,6 +90,7 @@ from estimator.solvers.patch import (
     estimate_patch_flow,
 )
 from estimator.solvers.tv import pyramid_shapes, tv_denoise, tv_norm
+from estimator.splat import DEFAULT_SPLAT, validate_splat
 from estimator.window import Window, require_window
 
 __all__ = ["DEFAULT_VARIANCE_LAMBDA_TV", "DenseVarianceParams", "dense_variance_flow"]
@@ -134,8 +151,13 @@ class DenseVarianceParams:
     pyramid_scale : float
         Size ratio between levels, in (0, 1).
     sigma : float
-        Blur of the image of warped events, px, ``>= 0`` (default
-        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`).
+        Gaussian width of the image of warped events, px (default
+        :data:`~estimator.defaults.DEFAULT_VARIANCE_SIGMA`): the blur after
+        bilinear votes, ``>= 0``, or the Gaussian splat's, ``>=``
+        :data:`~estimator.splat.MIN_GAUSSIAN_SIGMA`.
+    splat : {"bilinear", "gaussian"}
+        How each event's vote is spread over pixels (default
+        :data:`~estimator.splat.DEFAULT_SPLAT`; see :mod:`estimator.splat`).
     initial : {"global", "zero"}
         Start from the best single flow at the coarsest level, or from zero.
     global_search_radius, global_grid_step : float
@@ -148,6 +170,7 @@ class DenseVarianceParams:
     n_levels: int = 4
     pyramid_scale: float = 0.5
     sigma: float = DEFAULT_VARIANCE_SIGMA
+    splat: str = DEFAULT_SPLAT
     initial: str = "global"
     global_search_radius: float = DEFAULT_GLOBAL_SEARCH_RADIUS
     global_grid_step: float = DEFAULT_GLOBAL_GRID_STEP
@@ -163,6 +186,7 @@ class DenseVarianceParams:
             raise ValueError(f"pyramid_scale must be in (0, 1), got {self.pyramid_scale!r}")
         if not (math.isfinite(self.sigma) and self.sigma >= 0):
             raise ValueError(f"sigma must be a finite blur >= 0 px, got {self.sigma!r}")
+        validate_splat(self.splat, self.sigma)
         if self.initial not in INITIAL_FLOWS:
             raise ValueError(f"initial must be one of {INITIAL_FLOWS}, got {self.initial!r}")
         if not (math.isfinite(self.global_search_radius) and self.global_search_radius > 0):
@@ -187,32 +211,15 @@ def _block_index(shape: tuple[int, int], shapes: list[tuple[int, int]], scale: f
     return index
 
 
-class _BlockLoss:
-    """The full-resolution loss as a function of a flow constant on the blocks of one level."""
-
-    def __init__(self, loss, block: np.ndarray, level_shape: tuple[int, int]) -> None:
-        self.loss = loss
-        self.fine_shape = block.shape
-        self.block = block.reshape(-1)
-        self.level_shape = level_shape
-
-    def expand(self, flow: np.ndarray) -> np.ndarray:
-        """Level flow (h, w, 2) -> the fine flow (H, W, 2) it stands for."""
-        return flow.reshape(-1, 2)[self.block].reshape(self.fine_shape + (2,))
-
-    def __call__(self, flow: np.ndarray) -> tuple[float, np.ndarray]:
-        value, grad = self.loss(self.expand(flow))
-        n = self.level_shape[0] * self.level_shape[1]
-        g = grad.reshape(-1, 2)
-        summed = np.stack([np.bincount(self.block, g[:, 0], n), np.bincount(self.block, g[:, 1], n)], axis=-1)
-        return value, summed.reshape(self.level_shape + (2,))
-
-
 def _proximal_gradient(
-    loss, flow: np.ndarray, norm: float, weight: float, params: DenseVarianceParams,
+    loss: BlockVarianceLoss, flow: np.ndarray, norm: float, weight: float, params: DenseVarianceParams,
 ) -> tuple[np.ndarray, dict]:
-    """Forward-backward steps on ``loss(u) / norm + weight TV(u)``, with backtracking."""
-    value, grad = loss(flow)
+    """Forward-backward steps on ``loss(u) / norm + weight TV(u)``, with backtracking.
+
+    A trial step needs only the loss's value; its gradient is computed (from
+    the same image of warped events) once the step is accepted.
+    """
+    value, grad = loss.value_and_gradient(flow)
     value /= norm
     grad = grad / norm
     largest = float(np.abs(grad).max())
@@ -228,14 +235,14 @@ def _proximal_gradient(
             if float(np.abs(move).max()) < MIN_TRIAL_MOVE:
                 converged = True
                 break
-            new_value, new_grad = loss(candidate)
+            new_value = loss.value(candidate) / norm
             evaluations += 1
-            new_value /= norm
             if new_value <= value + float(np.sum(grad * move)) + float(np.sum(move * move)) / (2 * step):
                 break
             step *= 0.5
         if converged:
             break
+        _, new_grad = loss.value_and_gradient(candidate)
         flow, dual, value, grad = candidate, candidate_dual, new_value, new_grad / norm
         steps += 1
         step *= STEP_GROWTH
@@ -292,7 +299,7 @@ def dense_variance_flow(
     scale = params.pyramid_scale
     shapes = pyramid_shapes((h, w), params.n_levels, scale)
     blocks = _block_index((h, w), shapes, scale)
-    loss = make_loss("variance", ev, (h, w), window, sigma=params.sigma)
+    loss = make_loss("variance", ev, (h, w), window, sigma=params.sigma, splat=params.splat)
     zero_value, _ = loss(np.zeros(2))
     norm = -zero_value if zero_value < 0 else 1.0
     start_flow = np.zeros(2)
@@ -312,7 +319,7 @@ def dense_variance_flow(
             parent_rows = np.floor(np.arange(lh) * scale).astype(np.int64)
             parent_cols = np.floor(np.arange(lw) * scale).astype(np.int64)
             flow = np.ascontiguousarray(flow[parent_rows[:, None], parent_cols[None, :]])
-        block_loss = _BlockLoss(loss, blocks[level], (lh, lw))
+        block_loss = loss.on_blocks(blocks[level], (lh, lw))
         block_side = (1.0 / scale) ** level
         flow, stats = _proximal_gradient(block_loss, flow, norm, params.lambda_tv * block_side / (h * w), params)
         stats["seconds"] = time.perf_counter() - level_start

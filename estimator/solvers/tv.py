@@ -1,26 +1,41 @@
 """Total-variation and primal-dual building blocks shared by the dense solvers.
 
-A flow field is ``(H, W, 2)`` float64, ``[..., 0]`` along x. Its total
-variation is the sum over both components of the isotropic TV of each,
-``TV(u) = sum_c sum_x |grad u_c(x)|``, with the forward differences
-of :func:`forward_gradient` (zero across the last column and row, i.e.
-Neumann boundaries). The dual variable of a flow is ``(H, W, 2, 2)``:
-``p[y, x, c, d]`` pairs with the derivative of component ``c`` along
-direction ``d`` (0 = x, 1 = y).
+A flow field is ``(H, W, 2)`` float64, ``[..., 0]`` along x. Two total
+variations are offered, both built on the forward differences of
+:func:`forward_gradient` (zero across the last column and row, i.e.
+Neumann boundaries):
+
+* isotropic, ``TV(u) = sum_c sum_x |grad u_c(x)|`` (:func:`tv_norm`,
+  :func:`tv_denoise`, used by the dense variance solver);
+* anisotropic, ``TV_1(u) = sum_c sum_x |d_x u_c(x)| + |d_y u_c(x)|``
+  (:func:`anisotropic_tv_norm`, used by the dense surface-matching solver):
+  a sum over the edges between neighbouring pixels, each counted once, so it
+  is exactly invariant under translations, mirrors and 90-degree rotations
+  of the grid (with ``u_x -> -u_x`` under a mirror in x). The isotropic
+  norm of *forward* differences is not: mirrored, a forward difference
+  becomes a backward one, and the solution moves (measured: 0.1 to 0.2 px
+  per dt on average). Its dual set is a box, ``|p| <= lambda`` per entry,
+  and its operator is the same gradient, so the step bound below holds.
+
+The dual variable of a flow is ``(H, W, 2, 2)``: ``p[y, x, c, d]`` pairs
+with the derivative of component ``c`` along direction ``d`` (0 = x, 1 = y).
 
 The primal-dual scheme is that of Chambolle and Pock, "A first-order
 primal-dual algorithm for convex problems with applications to imaging",
 J. Math. Imaging Vis. 40 (2011): a dual ascent step on ``grad u`` followed
-by projection onto the ball of radius lambda (:func:`project_dual`), a
-primal step ``u + tau div p`` followed by the proximal map of the data
-term, and an over-relaxation ``u_bar = u + theta (u - u_old)``. The
+by projection onto the ball of radius lambda (:func:`project_dual`; the
+box ``[-lambda, lambda]`` for the anisotropic TV), a primal step
+``u + tau div p`` followed by the proximal map of the data term, and an over-relaxation ``u_bar = u + theta (u - u_old)``. The
 forward-difference gradient has operator norm at most ``sqrt(8)``, so
 ``tau * sigma * 8 <= 1`` guarantees convergence.
 
 Pyramids: :func:`masked_downsample` averages the *defined* values of a
-NaN-masked image over the fine pixels that fall in each coarse pixel, and
-:func:`upsample_flow` carries a coarse flow to a finer level (bilinear,
-divided by the scale, so it stays in fine pixels per dt).
+NaN-masked image over the fine pixels that fall in each coarse pixel,
+:func:`smoothed_downsample` first blurs the fine level by a Gaussian
+(normalised over the defined pixels) so that textures finer than the
+coarse grid do not alias, and :func:`upsample_flow` carries a coarse flow
+to a finer level (bilinear, divided by the scale, so it stays in fine
+pixels per dt).
 
 The iteration kernels sweep rows; on images of at least
 :data:`PARALLEL_MIN_PIXELS` they run one band of rows per numba thread. A
@@ -35,16 +50,20 @@ import math
 import numba
 import numpy as np
 
+from estimator.representation import blur_kernel, gaussian_weights
+
 __all__ = [
     "GRADIENT_NORM_SQUARED",
     "MIN_LEVEL_SIZE",
     "PARALLEL_MIN_PIXELS",
+    "anisotropic_tv_norm",
     "band_count",
     "divergence",
     "forward_gradient",
     "masked_downsample",
     "project_dual",
     "pyramid_shapes",
+    "smoothed_downsample",
     "tv_denoise",
     "tv_norm",
     "upsample_flow",
@@ -134,6 +153,48 @@ def _dual_ascent_kernel(u_bar, p, sigma, radius, n_bands):
         _dual_ascent_parallel(u_bar, p, sigma, radius, n_bands)
     else:
         _dual_ascent_serial(u_bar, p, sigma, radius)
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_dual_ascent_row(u_bar, p, y, sigma, radius):
+    """Row ``y`` of :func:`_box_dual_ascent_kernel`."""
+    h, w, n_comp = u_bar.shape
+    y_next = y + 1 if y + 1 < h else h - 1
+    for x in range(w):
+        x_next = x + 1 if x + 1 < w else w - 1
+        for c in range(n_comp):
+            q0 = p[y, x, c, 0] + sigma * (u_bar[y, x_next, c] - u_bar[y, x, c])
+            q1 = p[y, x, c, 1] + sigma * (u_bar[y_next, x, c] - u_bar[y, x, c])
+            p[y, x, c, 0] = min(max(q0, -radius), radius)
+            p[y, x, c, 1] = min(max(q1, -radius), radius)
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_dual_ascent_serial(u_bar, p, sigma, radius):
+    for y in range(u_bar.shape[0]):
+        _box_dual_ascent_row(u_bar, p, y, sigma, radius)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _box_dual_ascent_parallel(u_bar, p, sigma, radius, n_bands):
+    h = u_bar.shape[0]
+    for band in numba.prange(n_bands):
+        for y in range(band * h // n_bands, (band + 1) * h // n_bands):
+            _box_dual_ascent_row(u_bar, p, y, sigma, radius)
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_dual_ascent_kernel(u_bar, p, sigma, radius, n_bands):
+    """The dual step of the anisotropic TV: ``p <- clip(p + sigma grad u_bar, -radius, radius)``, in place.
+
+    Each entry is clipped on its own (the box is the dual set of the sum of
+    absolute differences). Like :func:`_dual_ascent_kernel`, each row
+    writes only itself, so the result does not depend on ``n_bands``.
+    """
+    if _use_parallel(u_bar.shape[0], u_bar.shape[1], n_bands):
+        _box_dual_ascent_parallel(u_bar, p, sigma, radius, n_bands)
+    else:
+        _box_dual_ascent_serial(u_bar, p, sigma, radius)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -332,6 +393,16 @@ def tv_norm(flow: np.ndarray) -> float:
     return float(np.sqrt(g[..., 0] ** 2 + g[..., 1] ** 2).sum())
 
 
+def anisotropic_tv_norm(flow: np.ndarray) -> float:
+    """Anisotropic total variation ``sum_c sum_x |d_x flow_c(x)| + |d_y flow_c(x)|`` of a flow (H, W, 2).
+
+    The sum of the absolute differences across every edge between
+    neighbouring pixels (forward differences, Neumann boundaries).
+    """
+    g = forward_gradient(flow)
+    return float(np.abs(g[..., 0]).sum() + np.abs(g[..., 1]).sum())
+
+
 def tv_denoise(
     flow: np.ndarray, weight: float, n_iterations: int, dual: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -439,6 +510,58 @@ def masked_downsample(values: np.ndarray, scale: float) -> np.ndarray:
     _masked_downsample_kernel(np.ascontiguousarray(values), float(scale), total, count)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
+
+
+def smoothed_downsample(values: np.ndarray, scale: float, sigma: float) -> np.ndarray:
+    """Blur NaN-masked images by a Gaussian over their defined pixels, then :func:`masked_downsample`.
+
+    The blur is a normalised convolution, ``G*(v M) / G*M`` with ``M`` the
+    defined mask (zero padding, so at the border the kernel is
+    renormalised), evaluated at the defined pixels only: the coarse level
+    is defined where the fine one was, as with :func:`masked_downsample`. It is
+    the anti-aliasing of an image pyramid: with ``sigma = 1 / (2 scale)``
+    fine px (1 px for scale 0.5, the classical TV-L1 choice), a texture of a
+    period that the coarse grid cannot hold is attenuated instead of folding
+    into a false slow pattern (measured: a grating of 8 px period moving
+    2.5 px per dt was sent to 17.8 px per dt by a 4-level pyramid of block
+    means alone).
+
+    Parameters
+    ----------
+    values : (C, H, W) float
+        Images, NaN where undefined.
+    scale : float
+        In (0, 1); the coarse shape is ``ceil(scale * (H, W))``.
+    sigma : float
+        Gaussian standard deviation in fine px, ``>= 0`` (0: no blur).
+
+    Returns
+    -------
+    (C, ceil(scale H), ceil(scale W)) float64
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim != 3:
+        raise ValueError(f"values must have shape (C, H, W), got {values.shape}")
+    taps = gaussian_weights(sigma)
+    if taps.size == 1:
+        return masked_downsample(values, scale)
+    blurred = np.empty_like(values)
+    scratch = np.empty(values.shape[1:])
+    total = np.empty(values.shape[1:])
+    everywhere = None  # the normaliser of a channel without undefined pixels, computed once
+    for c in range(values.shape[0]):
+        defined = ~np.isnan(values[c])
+        blur_kernel(np.where(defined, values[c], 0.0), taps, scratch, total)
+        if defined.all():
+            if everywhere is None:
+                everywhere = np.empty(values.shape[1:])
+                blur_kernel(np.ones(values.shape[1:]), taps, scratch, everywhere)
+            blurred[c] = total / everywhere
+        else:
+            norm = np.empty(values.shape[1:])
+            blur_kernel(defined.astype(np.float64), taps, scratch, norm)
+            blurred[c] = np.where(defined, total / np.where(defined, norm, 1.0), np.nan)
+    return masked_downsample(blurred, scale)
 
 
 def upsample_flow(flow: np.ndarray, fine_shape: tuple[int, int], scale: float) -> np.ndarray:
