@@ -25,7 +25,7 @@ MODULES = [
     "estimator.losses.robust", "estimator.losses.surface_matching", "estimator.losses.variance",
     "estimator.metrics", "estimator.representation", "estimator.solvers", "estimator.solvers.patch",
     "estimator.solvers.dense_surface_matching", "estimator.solvers.dense_variance", "estimator.solvers.tv",
-    "estimator.units", "estimator.vis", "estimator.window",
+    "estimator.splat", "estimator.denoise", "estimator.units", "estimator.vis", "estimator.window",
 ]
 
 

@@ -87,8 +87,9 @@ def test_surfaces_and_masks_follow_the_windows_rule():
                       np.nextafter(window.end, 2)])
     n = times.size
     events = EventArrays(np.arange(n), np.zeros(n, np.int64), times, np.ones(n, np.int8))
-    surface = time_surfaces(events, (1, n), t_ref=window.t0, tau=window.tau).defined[0, 0]
-    shifted = time_surfaces(events, (1, n), t_ref=window.end, tau=window.tau).defined[0, 0]
+    # The paper's masked surfaces show which events count (filled ones are defined everywhere).
+    surface = time_surfaces(events, (1, n), t_ref=window.t0, tau=window.tau, variant="paper").defined[0, 0]
+    shifted = time_surfaces(events, (1, n), t_ref=window.end, tau=window.tau, variant="paper").defined[0, 0]
     np.testing.assert_array_equal(surface, [False, True, True, True, False, False])
     np.testing.assert_array_equal(shifted, [False, False, True, False, True, False])
     mask = event_mask(events, (1, n), t_start=window.start, t_end=window.end)[0]

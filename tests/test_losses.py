@@ -276,10 +276,13 @@ def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
 @pytest.mark.parametrize("n_events", [0, 1])
 def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, options, n_events):
     variant = _variant_of(options)
-    if n_events == 1 and name == "surface_matching" and (variant.extends_border or variant.smoothing != "none"):
-        pytest.skip("a filled or smoothed surface makes terms of one event: it is data, not nothing")
     events = EventArrays(np.full(n_events, 3), np.full(n_events, 2), np.full(n_events, T0 - DT), np.ones(n_events, np.int8))
     loss = make_loss(name, events, SHAPE, WINDOW, **options)
+    if n_events == 1 and name == "surface_matching" and (variant.extends_border or variant.smoothing != "none"):
+        # A filled or smoothed surface makes terms of one event: it is data, and the loss is finite.
+        value, grad = loss(np.array([0.3, -1.2]))
+        assert np.isfinite(value) and value > 0 and grad.shape == (2,) and np.all(np.isfinite(grad))
+        return
     for flow in (np.array([0.3, -1.2]), np.full(SHAPE + (2,), 0.7)):
         value, grad = loss(flow)
         assert value == 0.0
