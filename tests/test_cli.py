@@ -347,3 +347,20 @@ def test_a_file_texture_is_found_again_from_any_folder(tmp_path, monkeypatch, ca
     assert main(["evaluate", "flow.npz", str(events)]) == 2
     err = capsys.readouterr().err
     assert "stripes.png" in err and "sha256" in err.lower()
+
+
+def test_the_realistic_sensor_preset_is_the_library_preset_and_flags_win(tmp_path):
+    from tsmsim.cli.simulation import add_simulation_options, sensor_and_sampling
+    from tsmsim.sensor import SensorConfig
+
+    parser = argparse.ArgumentParser()
+    add_simulation_options(parser)
+    assert sensor_and_sampling(parser.parse_args([]))[0] == SensorConfig()
+    assert sensor_and_sampling(parser.parse_args(["--sensor", "realistic"]))[0] == SensorConfig.realistic()
+    mixed = sensor_and_sampling(parser.parse_args(["--sensor", "realistic", "--shot-noise-rate", "0"]))[0]
+    assert mixed.shot_noise_rate == 0.0 and mixed.threshold_mismatch == SensorConfig.realistic().threshold_mismatch
+    out = tmp_path / "noisy.h5"
+    assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.01", "--sensor", "realistic"]) == 0
+    from tsmsim.io import read_metadata
+
+    assert read_metadata(out)["sensor"]["shot_noise_rate"] == 1.0

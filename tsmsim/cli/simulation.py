@@ -10,10 +10,15 @@ from pathlib import Path
 from tsmsim.cli._common import (
     add_force_option, event_formats, finite, non_negative, positive, progress_bar,
 )
-from tsmsim.sensor import DEFAULT_CONTRAST_THRESHOLD, DEFAULT_LOG_EPS, DEFAULT_MAX_DISPLACEMENT, SamplingConfig
+from tsmsim.sensor import (
+    DEFAULT_CONTRAST_THRESHOLD, DEFAULT_LOG_EPS, DEFAULT_MAX_DISPLACEMENT, SamplingConfig, SensorConfig,
+)
 from tsmsim.simulate import GT_DT, GT_PERIOD
 
 __all__ = ["add_commands", "add_simulation_options", "sensor_and_sampling"]
+
+SENSOR_PRESETS = ("ideal", "realistic")
+"""``--sensor``: no imperfections, or :meth:`SensorConfig.realistic`."""
 
 PREVIEW_FRAME = 0.005
 """Default length in seconds of the event frame a preview draws."""
@@ -69,16 +74,23 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
                    help="C+ in log units (default: --threshold)")
     g.add_argument("--threshold-neg", type=positive(), default=None,
                    help="C- in log units (default: --threshold)")
-    g.add_argument("--mismatch", type=non_negative, default=0.0,
-                   help="standard deviation of the per-pixel thresholds, log units (default 0: none)")
-    g.add_argument("--refractory", type=non_negative, default=0.0,
-                   help="refractory period in s (default 0: none)")
+    realistic = SensorConfig.realistic()
+    g.add_argument("--sensor", choices=SENSOR_PRESETS, default="ideal",
+                   help="preset of the four imperfections below (default ideal: none of them; realistic: "
+                        f"mismatch {realistic.threshold_mismatch}, refractory {realistic.refractory_period} s, "
+                        f"leak {realistic.leak_rate} Hz, shot noise {realistic.shot_noise_rate} Hz, "
+                        "SensorConfig.realistic()); a flag given explicitly wins over the preset")
+    g.add_argument("--mismatch", type=non_negative, default=None,
+                   help="standard deviation of the per-pixel thresholds, log units (default: the preset's, 0 "
+                        "for ideal)")
+    g.add_argument("--refractory", type=non_negative, default=None,
+                   help="refractory period in s (default: the preset's, 0 for ideal)")
     g.add_argument("--log-eps", type=positive(), default=DEFAULT_LOG_EPS,
                    help=f"epsilon in log(I + eps), intensity units 0..1 (default {DEFAULT_LOG_EPS})")
-    g.add_argument("--leak-rate", type=non_negative, default=0.0,
-                   help="leak events per pixel per s, Hz (default 0: none)")
-    g.add_argument("--shot-noise-rate", type=non_negative, default=0.0,
-                   help="shot-noise events per pixel per s, Hz (default 0: none)")
+    g.add_argument("--leak-rate", type=non_negative, default=None,
+                   help="leak events per pixel per s, Hz (default: the preset's, 0 for ideal)")
+    g.add_argument("--shot-noise-rate", type=non_negative, default=None,
+                   help="shot-noise events per pixel per s, Hz (default: the preset's, 0 for ideal)")
     g.add_argument("--seed", type=int, default=0,
                    help="random seed of threshold mismatch and noise (default 0); same seed, same bytes")
     g = p.add_argument_group("sampling")
@@ -104,13 +116,17 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
 
 def sensor_and_sampling(args: argparse.Namespace):
     """The :class:`SensorConfig` and :class:`SamplingConfig` of the parsed options."""
-    from tsmsim.sensor import SensorConfig
+    preset = SensorConfig.realistic() if args.sensor == "realistic" else SensorConfig()
+
+    def chosen(value, name):
+        return getattr(preset, name) if value is None else value
 
     sensor = SensorConfig(
         contrast_threshold_pos=args.threshold_pos or args.threshold,
         contrast_threshold_neg=args.threshold_neg or args.threshold,
-        threshold_mismatch=args.mismatch, refractory_period=args.refractory, log_eps=args.log_eps,
-        leak_rate=args.leak_rate, shot_noise_rate=args.shot_noise_rate,
+        threshold_mismatch=chosen(args.mismatch, "threshold_mismatch"),
+        refractory_period=chosen(args.refractory, "refractory_period"), log_eps=args.log_eps,
+        leak_rate=chosen(args.leak_rate, "leak_rate"), shot_noise_rate=chosen(args.shot_noise_rate, "shot_noise_rate"),
     )
     sampling = SamplingConfig(max_displacement=args.max_displacement, max_log_change=args.max_log_change,
                               min_rate=args.min_rate)
