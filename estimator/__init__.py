@@ -27,9 +27,13 @@ from estimator.estimate import FlowEstimate, estimate_flow
 from estimator.losses import LOSSES, available_losses, make_loss, register_loss
 from estimator.metrics import FlowMetrics, evaluate_flow, event_mask
 from estimator.representation import (
+    DEFAULT_SURFACE_VARIANT,
+    SURFACE_VARIANTS,
     EventArrays,
+    SurfaceVariant,
     TimeSurfaces,
     as_event_arrays,
+    available_surface_variants,
     image_of_warped_events,
     time_surfaces,
 )
@@ -39,16 +43,20 @@ from estimator.window import Window
 __all__ = [
     "DENSE_METHODS",
     "DEFAULT_DT",
+    "DEFAULT_SURFACE_VARIANT",
     "DEFAULT_TAU",
     "DEFAULT_VARIANCE_SIGMA",
     "LOSSES",
+    "SURFACE_VARIANTS",
     "EventArrays",
     "FlowEstimate",
     "FlowMetrics",
+    "SurfaceVariant",
     "TimeSurfaces",
     "Window",
     "as_event_arrays",
     "available_losses",
+    "available_surface_variants",
     "background_activity_filter",
     "background_activity_mask",
     "dense_flow",

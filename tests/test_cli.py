@@ -364,3 +364,15 @@ def test_the_realistic_sensor_preset_is_the_library_preset_and_flags_win(tmp_pat
     from tsmsim.io import read_metadata
 
     assert read_metadata(out)["sensor"]["shot_noise_rate"] == 1.0
+
+
+def test_estimate_takes_a_surface_variant_for_surface_matching_only(rectangle_file, tmp_path, capsys):
+    from tsmsim.io.flow import read_flow
+
+    paper, default = tmp_path / "paper.npz", tmp_path / "default.npz"
+    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "--variant", "paper", "-o", str(paper)]) == 0
+    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "-o", str(default)]) == 0
+    assert read_flow(paper).info["variant"] == "paper" and read_flow(default).info["variant"] != "paper"
+    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "--method", "variance", "--variant", "paper",
+                 "-o", str(tmp_path / "v.npz")]) == 2
+    assert "surface_matching only" in capsys.readouterr().err

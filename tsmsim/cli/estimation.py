@@ -18,7 +18,7 @@ DEMO_T0 = 0.05
 
 def add_commands(sub) -> None:
     """Register ``estimate``, ``evaluate`` and ``demo``."""
-    from estimator import DENSE_METHODS
+    from estimator import DEFAULT_SURFACE_VARIANT, DENSE_METHODS, available_surface_variants
     from tsmsim.scene.loader import DEFAULT_SCENE
 
     methods = list(DENSE_METHODS)
@@ -30,6 +30,9 @@ def add_commands(sub) -> None:
     add_window_options(p, None)
     p.add_argument("--method", choices=methods, default=methods[0],
                    help=f"{methods[0]} (the paper's, default) or variance (the contrast-maximisation baseline)")
+    p.add_argument("--variant", choices=available_surface_variants(), default=None,
+                   help=f"time-surface variant of surface_matching (default {DEFAULT_SURFACE_VARIANT}; paper: the "
+                        "paper's masked surfaces; see docs/method.md)")
     p.add_argument("-o", "--output", required=True, help="flow file to write (.npz)")
     p.add_argument("--png", default=None, help="also write the flow as a colour image (.png; default: none)")
     add_force_option(p)
@@ -80,8 +83,13 @@ def _cmd_estimate(args) -> int:
     from tsmsim.io.flow import write_flow
 
     window = window_of(args)
+    options = {}
+    if args.variant is not None:
+        if args.method != "surface_matching":
+            raise ValueError(f"--variant {args.variant} applies to surface_matching only, not --method {args.method}")
+        options["variant"] = args.variant
     _check_flow_outputs(args)
-    result = estimate_file(args.events, window, args.method)
+    result = estimate_file(args.events, window, args.method, **options)
     out = write_flow(args.output, result)
     print(f"{args.method}: flow over ({window.t0:g}, {window.t0 + window.dt:g}) s in px per dt; "
           f"{result.data_mask.mean() * 100:.1f} % of pixels with data")
