@@ -338,13 +338,14 @@ def test_text_with_wrong_columns_is_rejected(tmp_path, line):
         read_events(path)
 
 
-@pytest.mark.parametrize("line, what", [("0.1 4 0 +1", "x"), ("0.1 0 0 0", "polarity")])
+@pytest.mark.parametrize("line, what", [("0.1 4 0 +1", r"events\.x must lie in 0\.\.3 .* got 4 at index 0"),
+                                        ("0.1 0 0 0", r"events\.p must be \+1 or -1, got 0 at index 0")])
 def test_text_with_out_of_range_values_is_rejected(tmp_path, line, what):
     path = tmp_path / "range.txt"
     write_events(path, Events.empty(width=4, height=4))
     with open(path, "a") as handle:
         handle.write(line + "\n")
-    with pytest.raises(ValueError, match=rf"range\.txt: event {what}"):
+    with pytest.raises(ValueError, match=rf"range\.txt: {what}"):
         read_events(path)
 
 

@@ -54,9 +54,9 @@ def finite(text: str) -> float:
 
 def event_formats(writable: bool = False) -> str:
     """The event-file suffixes tsmsim reads (or writes), for help texts."""
-    from tsmsim.io import FORMATS
+    from tsmsim.io import FORMATS, WRITABLE_SUFFIXES
 
-    return ", ".join(s for s, module in FORMATS.items() if not (writable and getattr(module, "READ_ONLY", False)))
+    return ", ".join(WRITABLE_SUFFIXES if writable else FORMATS)
 
 
 def add_window_options(p: argparse.ArgumentParser, t0_default: float | None) -> None:

@@ -53,7 +53,7 @@ from types import TracebackType
 
 import numpy as np
 
-from tsmsim.events import COORD_DTYPE, Events
+from tsmsim.events import MAX_SENSOR_SIDE, Events
 from tsmsim.groundtruth import GroundTruth
 from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals
 from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
@@ -65,11 +65,9 @@ from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, ope
 
 __all__ = [
     "FORMATS", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
-    "TruncatedFileWarning", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
+    "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
     "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_events", "write_flow",
 ]
-
-_MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
 
 
 def _events_only_error(path: Path, what: str) -> ValueError:
@@ -153,8 +151,8 @@ class EventFileWriter:
             raise OutputError(f"{os.fspath(path)!r}: {Path(path).suffix} files can be read but not written; "
                               f"write one of {', '.join(WRITABLE_SUFFIXES)}")
         for name, side in (("width", width), ("height", height)):
-            if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= _MAX_SENSOR_SIDE:
-                raise ValueError(f"{name} must be an integer in 1..{_MAX_SENSOR_SIDE}, got {side!r}")
+            if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= MAX_SENSOR_SIDE:
+                raise ValueError(f"{name} must be an integer in 1..{MAX_SENSOR_SIDE}, got {side!r}")
         self.width, self.height = int(width), int(height)
         scene_toml = _checked_scene_toml(scene_toml)
         metadata_json = _metadata_json(metadata)
@@ -358,12 +356,6 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
     return writer.path
 
 
-def _check_range(path: Path, name: str, values: np.ndarray, low: int, high: int) -> None:
-    if values.size and (values.min() < low or values.max() > high):
-        bad = values[(values < low) | (values > high)][0]
-        raise ValueError(f"{path}: event {name} must lie in {low}..{high}, got {bad}")
-
-
 def read_events(path: str | os.PathLike, *, between: tuple[float, float] | None = None) -> Events:
     """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file, or of a
     real sensor's ``.es``, ``.raw`` (EVT), ``.dat`` or ``.aedat4`` recording.
@@ -409,11 +401,7 @@ def read_events(path: str | os.PathLike, *, between: tuple[float, float] | None 
         return read_events(path).between(*between)
     arrays = module.read_event_arrays(path) if between is None else module.read_event_arrays(path, between)
     x, y, t, p, width, height = arrays
-    _check_range(path, "x", x, 0, width - 1)
-    _check_range(path, "y", y, 0, height - 1)
-    if p.size and not np.all((p == 1) | (p == -1)):
-        raise ValueError(f"{path}: event polarity must be +1 or -1, got {p[(p != 1) & (p != -1)][0]}")
-    try:
+    try:  # Events checks coordinates, polarity and times, naming the first bad value
         return Events(x, y, t, p, width=width, height=height)
     except (ValueError, TypeError) as err:
         raise ValueError(f"{path}: {err}") from None

@@ -46,7 +46,7 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
-from tsmsim.events import COORD_DTYPE, POLARITY_DTYPE, Events
+from tsmsim.events import COORD_DTYPE, MAX_SENSOR_SIDE, POLARITY_DTYPE, Events
 
 __all__ = [
     "DEFAULT_CONTRAST_THRESHOLD",
@@ -67,7 +67,6 @@ MINIMUM_THRESHOLD = 0.01
 """Smallest contrast threshold in log units: the configured ``C+``/``C-`` must be at
 least this, and thresholds drawn with mismatch are clipped at it."""
 
-_MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
 _INSERTION_SORT_MAX = 32  # time buckets larger than this are merge-sorted before the insertion pass
 
 
@@ -204,8 +203,8 @@ class PixelModel:
         for name, value in (("height", height), ("width", width)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f"{name} must be an int, got {value!r}")
-            if not 1 <= int(value) <= _MAX_SENSOR_SIDE:
-                raise ValueError(f"{name} must be in [1, {_MAX_SENSOR_SIDE}] pixels, got {value!r}")
+            if not 1 <= int(value) <= MAX_SENSOR_SIDE:
+                raise ValueError(f"{name} must be in [1, {MAX_SENSOR_SIDE}] pixels, got {value!r}")
         if not isinstance(config, SensorConfig):
             raise TypeError(f"config must be a SensorConfig, got {type(config).__name__}")
         self._height, self._width = int(height), int(width)
