@@ -1,0 +1,1 @@
+"""The pytest plugin of tsmsim.testing (being built)."""
