@@ -217,3 +217,34 @@ def test_latest_times_are_each_pixels_last_event_in_the_window():
     latest = ev.latest_times(0.1, 0.3)  # (0.1, 0.3]: the first event is outside
     assert latest[0, 1] == 0.2 and latest[1, 2] == 0.3
     assert np.isnan(latest[0, 0]) and np.isnan(latest).sum() == 4
+
+
+@pytest.mark.parametrize("lead", [0.0103, 0.01])
+def test_a_pixel_a_trailing_edge_left_just_after_a_render_keeps_the_edges_motion(lead):
+    # A rectangle on a uniform ground moving up 300 px/s; its side columns lie on pixel centres, half
+    # covered. A pixel the rectangle leaves just after a render fires its last event at the next render,
+    # up to 1 ms later (1 / min_rate): that event is the rectangle's, so its truth is the rectangle's motion.
+    # Before the fix the truth looked for the rectangle within 1 ms of the event only, and gave 30 of 392
+    # pixels (lead 10.3 ms) the ground's zero; with a lead of 10 ms, events just after the window's start
+    # had their cause before it.
+    from tsmsim.events import Events
+    from tsmsim.groundtruth import event_flow_truth
+    from tsmsim.scene import scene_from_dict
+    from tsmsim.simulate import simulate_chunks
+
+    t0, tau, dt, flow = 0.1, 0.05, 0.005, np.array([0.0, -1.5])
+    velocity = flow / dt
+    origin = np.array([(63 - 20) / 2, (47 - 12) / 2]) - velocity * (t0 + (dt - tau) / 2)
+    scene = scene_from_dict({
+        "name": "rectangle_y", "duration": t0 + 2 * dt + lead, "camera": {"height": 48, "width": 64},
+        "background": {"texture": {"kind": "uniform", "width": 8, "height": 8, "value": 0.2}},
+        "foreground": [{"origin": origin.tolist(), "texture": {"kind": "uniform", "width": 20, "height": 12,
+                                                               "value": 0.8},
+                        "motion": {"kind": "affine", "velocity": velocity.tolist()}}]})
+    events = Events.concatenate(list(simulate_chunks(scene, t_start=t0 - tau - lead, t_end=t0 + 2 * dt, seed=0)),
+                                width=64, height=48)
+    latest = events.latest_times(t0 - tau, t0 + dt)
+    truth, valid = event_flow_truth(PlanarRenderer(scene), t0, tau, dt, latest)
+    fired = valid & np.isfinite(latest)
+    assert fired.sum() > 300
+    np.testing.assert_allclose(truth[fired], np.broadcast_to(flow, truth[fired].shape), atol=1e-6)

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tsmsim.sensor.sampling import SamplingConfig
+
 if TYPE_CHECKING:
     from tsmsim.render.planar import PlanarRenderer
 
@@ -182,7 +184,8 @@ EDGE_SAMPLE_PERIOD = 0.001
 
 
 def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: float,
-                     latest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     latest: np.ndarray | None = None, *,
+                     render_interval: float = 1.0 / SamplingConfig().min_rate) -> tuple[np.ndarray, np.ndarray]:
     """Displacement over ``(t0, t0 + dt)`` of what fired the events of the window.
 
     Time-surface methods see the events of ``(t0 - tau, t0 + dt]``. Where an
@@ -195,9 +198,16 @@ def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: floa
     touching is sampled every :data:`EDGE_SAMPLE_PERIOD` s:
 
     - with ``latest`` (H, W), the time in seconds of each pixel's latest event
-      in the window (NaN where none): within one sample of that time, i.e.
-      what was there when the pixel last fired (a textured layer uncovered by
-      an edge and firing afterwards gets its own motion);
+      in the window (NaN where none): from ``render_interval`` plus one
+      sample before that time to one sample after it, i.e. what was there
+      when the pixel last fired (a textured layer uncovered by an edge and
+      firing afterwards gets its own motion). The simulator only sees the
+      scene at its renders, so an event at ``t`` may come from a change
+      anywhere since the previous render: a trailing edge that left a pixel
+      just after one render fires the pixel's last event at the next
+      (``render_interval`` is the longest gap between renders, ``1 /
+      min_rate`` of the :class:`~tsmsim.sensor.SamplingConfig`, 1 ms by
+      default);
     - without it, or where it is NaN: at any time of the window.
 
     Where the chosen layer is the one visible at ``t0`` the result is
@@ -207,24 +217,28 @@ def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: floa
     """
     if not (tau > 0 and dt > 0):
         raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
+    if not render_interval >= 0:
+        raise ValueError(f"render_interval must be >= 0 s, got {render_interval!r}")
     h, w = renderer.shape
     if latest is not None and np.shape(latest) != (h, w):
         raise ValueError(f"latest must have the sensor shape {(h, w)}, got {np.shape(latest)}")
     disp, mask = displacement_between(renderer, t0, t0 + dt)
     layer0, clear0 = visible_layer(renderer, t0)
     n = int(np.ceil((tau + dt) / EDGE_SAMPLE_PERIOD)) + 1
-    times = np.linspace(t0 - tau, t0 + dt, n)
-    touching = np.full((n, h, w), -1, np.int16)  # topmost layer touching each pixel per sample
+    step = (tau + dt) / (n - 1)
+    back = int(np.ceil(render_interval / step)) + 1 if latest is not None else 0
+    times = t0 - tau + step * np.arange(-back, n)  # the window's samples, after `back` samples before it
+    touching = np.full((times.size, h, w), -1, np.int16)  # topmost layer touching each pixel per sample
     for s, t in enumerate(times):
         _, highest = renderer.coverage(float(t))
         for k in range(highest.shape[0]):  # an edge that only grazed a pixel still fired it
             touching[s][highest[k] > _NONE] = k
-    top = np.maximum(np.where(clear0, layer0, -1), touching.max(axis=0))
+    top = np.maximum(np.where(clear0, layer0, -1), touching[back:].max(axis=0))
     if latest is not None:
         fired = np.isfinite(latest)
-        nearest = np.clip(np.rint((np.where(fired, latest, t0) - times[0]) / (times[1] - times[0])), 0, n - 1)
-        around = [np.take_along_axis(touching, np.clip(nearest + o, 0, n - 1).astype(np.int64)[None], 0)[0]
-                  for o in (-1, 0, 1)]
+        nearest = back + np.clip(np.rint((np.where(fired, latest, t0) - (t0 - tau)) / step), 0, n - 1)
+        around = [np.take_along_axis(touching, np.clip(nearest + o, 0, times.size - 1).astype(np.int64)[None], 0)[0]
+                  for o in range(-back, 2)]
         top = np.where(fired, np.maximum.reduce(around), top)
     swept = (top >= 0) & ~(clear0 & (top == layer0))
     pts = _pixel_grid((h, w))

@@ -358,8 +358,8 @@ def _simulate(case: CheckCase, window: Window, shape: tuple[int, int]) -> _Simul
     """The noise-free events of ``case`` from :data:`SIMULATION_LEAD` before the window to ``t0 + 2 dt``.
 
     The truth is the case's flow: the pattern is the only thing that moves, and it translates, so
-    every pixel that fired moved with it (:func:`tsmsim.groundtruth.event_flow_truth` can miss a
-    pixel that a sprite's trailing edge left exactly at a render time and give it the ground's zero).
+    every pixel that fired moved with it; the truth is exact by construction, independent of
+    :func:`tsmsim.groundtruth.event_flow_truth`.
     The mask is the project's: pixels with an event in the window whose truth is valid (the point
     stays in the frame over ``dt``).
     """
