@@ -248,3 +248,10 @@ def test_a_pixel_a_trailing_edge_left_just_after_a_render_keeps_the_edges_motion
     fired = valid & np.isfinite(latest)
     assert fired.sum() > 300
     np.testing.assert_allclose(truth[fired], np.broadcast_to(flow, truth[fired].shape), atol=1e-6)
+
+
+def test_the_truths_render_interval_is_the_samplers_longest_gap():
+    from tsmsim.groundtruth import RENDER_INTERVAL
+    from tsmsim.sensor import SamplingConfig
+
+    assert RENDER_INTERVAL == 1.0 / SamplingConfig().min_rate

@@ -17,8 +17,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tsmsim.sensor.sampling import SamplingConfig
-
 if TYPE_CHECKING:
     from tsmsim.render.planar import PlanarRenderer
 
@@ -182,10 +180,13 @@ def displacement_between(renderer: "PlanarRenderer", t0: float, t1: float) -> tu
 EDGE_SAMPLE_PERIOD = 0.001
 """Seconds between the visibility samples of :func:`event_flow_truth`."""
 
+RENDER_INTERVAL = 0.001
+"""Seconds: the simulator's longest gap between two renders by default, ``1 / SamplingConfig().min_rate``."""
+
 
 def event_flow_truth(renderer: "PlanarRenderer", t0: float, tau: float, dt: float,
                      latest: np.ndarray | None = None, *,
-                     render_interval: float = 1.0 / SamplingConfig().min_rate) -> tuple[np.ndarray, np.ndarray]:
+                     render_interval: float = RENDER_INTERVAL) -> tuple[np.ndarray, np.ndarray]:
     """Displacement over ``(t0, t0 + dt)`` of what fired the events of the window.
 
     Time-surface methods see the events of ``(t0 - tau, t0 + dt]``. Where an
