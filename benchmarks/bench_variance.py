@@ -17,7 +17,13 @@ by numpy) took, on this 2-core machine in the same session, 3.3 s (brick) and 2.
 per estimate with the bilinear splat, 12.8 s on tilted_plane (1.4 M events); see
 docs/results.md for the table it came from (2,962 and 2,368 ms there).
 
-Run: ``.venv/bin/python benchmarks/bench_variance.py [--repeats N] [--scenes brick grass]``
+With one-pixel runs in the variance kernels and the fused serial TV map (this version), one
+numba thread, CPU seconds per estimate at a load average of 5 to 6 (wall times then scatter by
+2 to 10 times, more with two threads): brick 1.13 s (1.53 before), grass 0.84 (0.96),
+checkerboard 1.74 (2.28), checkerboard_blurred 1.47 (1.86), rotation 1.24 (1.50),
+tilted_plane 3.3 (4.4); the 1 s target per window is not reached on that machine.
+
+Run: ``.venv/bin/python benchmarks/bench_variance.py [--repeats N] [--scenes brick grass] [--splat bilinear]``
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", nargs="+", default=["brick", "grass"])
+    parser.add_argument("--splat", nargs="+", choices=SPLATS, default=list(SPLATS),
+                        help="splats to time (default: all of estimator.splat.SPLATS)")
     args = parser.parse_args()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{os.cpu_count()} cores, {numba.get_num_threads()} numba threads, load average {load:.2f}")
@@ -55,7 +63,7 @@ def main() -> None:
         case = simulate_case(name)
         shape = case.events.shape
         n_events = int(case.window.contains(np.asarray(case.events.t)).sum())
-        for splat in SPLATS:
+        for splat in args.splat:
             params = DenseVarianceParams(splat=splat)
             dense_variance_flow(case.events, (32, 32), case.window, params)  # compiles the kernels
             result, median, fastest = _timed(lambda: dense_variance_flow(case.events, shape, case.window, params),

@@ -2,7 +2,9 @@
 
 Every image of warped events moves event ``k`` of a window to
 ``x' = x_k - scale_k * u``, with ``scale_k = (t_k - t_ref) / dt`` and ``u``
-in pixels per ``dt``: :func:`warped_position`, the one place that warps.
+in pixels per ``dt``: :func:`warped_position` (or :func:`warped_point`, the
+same arithmetic for a pixel read once for all of its events), the one place
+that warps.
 The kernels take the events in runs that share a flow (all events for one
 flow, the events of each pixel for a field, of each block for the dense
 solver's levels; :func:`estimator.representation.event_flows`). It then
@@ -119,6 +121,15 @@ def gaussian_radius(sigma: float) -> int:
 def warped_position(x, y, scale, k, u, v):
     """Position ``(x', y')`` of event ``k`` warped to ``t_ref`` by the flow ``(u, v)``: ``x' = x - scale * u``, px."""
     return x[k] - scale[k] * u, y[k] - scale[k] * v
+
+
+@numba.njit(cache=True, nogil=True)
+def warped_point(x, y, scale, u, v):
+    """:func:`warped_position` of an event at pixel ``(x, y)`` with ``scale = (t - t_ref) / dt``: the same arithmetic.
+
+    For kernels that read a pixel once for all of its events.
+    """
+    return x - scale * u, y - scale * v
 
 
 def gaussian_constants(sigma: float, radius: int) -> tuple[float, float, np.ndarray]:

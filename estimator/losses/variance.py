@@ -35,16 +35,23 @@ constant on blocks of pixels (the dense solver's pyramid levels), with the
 exact gradient per block, and evaluates the value alone when asked, keeping
 the image for the gradient at the same flow.
 
-Cost: the kernels take the events in runs that share a flow (all events for
-one flow; sorted by pixel, or by block, once, for a field), so each run's
-flow is read once and its gradient summed in a register. A bilinear vote
-costs about 5 ns per event and its gradient about 6 ns, on this project's
-2-core machine; a Gaussian splat of 1 px (64 pixels, 4 exponentials) about
-75 ns and its gradient about 110 ns. Fields and blocks of at least
-:data:`PARALLEL_MIN_EVENTS` events are split into :data:`EVENT_BANDS` bands
-for the numba threads; one flow stays on one thread and in the events' own
-order, so that it gives the same sums, bit for bit, as a plain loop over
-the events.
+Cost: the kernels take the events in runs of one pixel each (:class:`_FieldRuns`),
+the runs of one flow adjacent (all pixels for a single flow; a pixel's own flow
+for a field; a block's pixels, in pixel order, for a block flow), each
+pixel's events in their input order: a run's pixel and flow are read once, its
+events stream only their ``scale`` (8 bytes, not the 24 of ``x, y, scale``),
+and its gradient is summed in a register. On this project's 2-core machine
+(shared, one thread), an image of the 280 000 events of the catalogue's brick
+window takes about 2 to 3 ms, the 0.4 ms blur included, and its gradient
+about as much again; 1.4 million events (tilted_plane) about 10 to 15 ms. A
+Gaussian splat of 1 px (64 pixels, 4 exponentials) costs about 15 times a
+bilinear vote. Fields and blocks of at least :data:`PARALLEL_MIN_EVENTS`
+events are split into :data:`EVENT_BANDS` bands of whole flows for the numba
+threads, each band splatted into an image of its own and the images added in
+band order; one flow stays on one thread, so the result does not depend on the
+thread count. Event order changes the sums in their last bits only: ordering
+a block's events by pixel (rather than in input order, as before) moved the
+catalogue's dense AEE by at most 0.001 px per dt.
 """
 
 from __future__ import annotations
@@ -55,12 +62,8 @@ import numba
 import numpy as np
 
 from estimator.defaults import DEFAULT_VARIANCE_SIGMA
-from estimator.representation import (
-    as_flow, as_shape, blur_kernel, select_window, splat_arguments, vote_kernel, warped_cell, warped_image_kernel,
-)
-from estimator.splat import (
-    DEFAULT_SPLAT, gaussian_cell, gaussian_splat_kernel, gaussian_taps_and_slopes, warped_position,
-)
+from estimator.representation import as_flow, as_shape, blur_kernel, select_window, splat_arguments
+from estimator.splat import DEFAULT_SPLAT, gaussian_cell, gaussian_taps, gaussian_taps_and_slopes, warped_point
 
 __all__ = ["EVENT_BANDS", "MIN_EVENTS", "PARALLEL_MIN_EVENTS", "BlockVarianceLoss", "VarianceLoss", "variance_loss"]
 
@@ -69,40 +72,43 @@ MIN_EVENTS = 2
 
 EVENT_BANDS = 2
 """A flow field over a window of at least :data:`PARALLEL_MIN_EVENTS` events is evaluated in this
-many bands of pixels (or blocks) with about as many events each, one per numba thread: each band's
-events are splatted into an image of its own, the images added in band order, and each band
-writes the gradients of its own pixels. The result does not depend on the number of threads."""
+many bands of whole flows (pixels, or blocks) with about as many events each, one per numba thread:
+each band's events are splatted into an image of its own, the images added in band order, and each
+band writes the gradients of its own flows. The result does not depend on the number of threads."""
 
 PARALLEL_MIN_EVENTS = 20_000
 """Fewer events than this are warped by one thread: a parallel launch would cost more. A single
-flow is always warped by one thread, in the events' order (the patch solver's grid search shares
-its flows among the threads instead)."""
+flow is always warped by one thread, pixel by pixel (the patch solver's grid search shares its
+flows among the threads instead, each value the same as a call with that flow gives)."""
 
 
-class _Runs:
-    """Events ordered in runs that share a flow, and the bands of runs the threads take.
+class _FieldRuns:
+    """Events of a flow field ordered in runs of one pixel each, grouped by the flow they share.
 
-    Run ``r`` is events ``starts[r]`` to ``starts[r + 1]`` of ``x, y, scale``;
-    band ``b`` is runs ``bounds[b]`` to ``bounds[b + 1]``.
+    Run ``r`` holds the events of pixel ``(run_x[r], run_y[r])``: events
+    ``starts[r]`` to ``starts[r + 1]`` of ``scale`` (in their input order), moved by
+    flow ``run_flow[r]`` (a pixel's own flow for a field, its block's for a block
+    flow). The runs of one flow are adjacent, in pixel order; band ``b`` is runs
+    ``bounds[b]`` to ``bounds[b + 1]`` and never splits a flow's runs, so that
+    each band writes the gradients of its own flows only. A run's pixel is read
+    once, and its events stream only their ``scale``.
     """
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, scale: np.ndarray, starts: np.ndarray, banded: bool) -> None:
-        self.x, self.y, self.scale, self.starts = x, y, scale, starts
-        n_runs = starts.shape[0] - 1
+    def __init__(self, x: np.ndarray, y: np.ndarray, scale: np.ndarray, pixel_flow: np.ndarray, n_flows: int,
+                 shape: tuple[int, int]) -> None:
+        h, w = shape
+        (self.run_x, self.run_y, self.run_flow, self.starts, flow_runs,
+         self.scale) = _pixel_runs_kernel(x, y, scale, pixel_flow, n_flows, h, w)
+        n_runs = self.run_x.shape[0]
         n = x.shape[0]
-        if banded and n >= PARALLEL_MIN_EVENTS and n_runs >= EVENT_BANDS:
+        if n_flows > 1 and n >= PARALLEL_MIN_EVENTS and n_runs >= EVENT_BANDS:
+            # band edges at flow boundaries: the first flow whose runs start at or after each target event
+            first_event = self.starts[flow_runs]
             targets = np.arange(EVENT_BANDS + 1) * n // EVENT_BANDS
-            self.bounds = np.clip(np.searchsorted(starts, targets), 0, n_runs)
+            self.bounds = flow_runs[np.clip(np.searchsorted(first_event, targets), 0, n_flows)]
             self.bounds[0], self.bounds[-1] = 0, n_runs
         else:
             self.bounds = np.array([0, n_runs])
-
-    @classmethod
-    def grouped(cls, x: np.ndarray, y: np.ndarray, scale: np.ndarray, group: np.ndarray, n_groups: int) -> _Runs:
-        """The events as one run per group (``group`` ints in ``[0, n_groups)``), banded."""
-        sorted_x, sorted_y, sorted_scale = np.empty_like(x), np.empty_like(y), np.empty_like(scale)
-        starts = _group_kernel(x, y, scale, group, n_groups, sorted_x, sorted_y, sorted_scale)
-        return cls(sorted_x, sorted_y, sorted_scale, starts, banded=True)
 
     @property
     def n_bands(self) -> int:
@@ -135,7 +141,8 @@ class VarianceLoss:
 
     The ``"variance"`` entry of :func:`~estimator.losses.registry.make_loss`
     builds it from a :class:`~estimator.window.Window` ``w`` with
-    ``t_ref=w.t0, dt=w.dt, t_start=w.start, t_end=w.end``. Calling it with a flow ``(2,)`` or ``(H, W, 2)`` in px per ``dt`` returns
+    ``t_ref=w.t0, dt=w.dt, t_start=w.start, t_end=w.end``. Calling it with a flow ``(2,)`` or
+    ``(H, W, 2)`` in px per ``dt`` returns
     ``(loss, gradient)``, the gradient shaped like the flow.
     """
 
@@ -158,8 +165,9 @@ class VarianceLoss:
         self.events = select_window(events, self.shape, t_start=t_start, t_end=t_end)
         ev = self.events
         self._scale = (ev.t - self.t_ref) / self.dt
-        self._one = _Runs(ev.x, ev.y, self._scale, np.array([0, self.n_events]), banded=False)
-        self._per_pixel: _Runs | None = None
+        self._one = _FieldRuns(ev.x, ev.y, self._scale, np.zeros(self.shape[0] * self.shape[1], np.int64), 1,
+                               self.shape)
+        self._per_pixel: _FieldRuns | None = None
         self._work = _Workspace(self.shape, EVENT_BANDS)
 
     @property
@@ -176,8 +184,8 @@ class VarianceLoss:
             return value, np.array([grad_x[0], grad_y[0]])
         if self._per_pixel is None:
             ev = self.events
-            self._per_pixel = _Runs.grouped(ev.x, ev.y, self._scale, ev.y * self.shape[1] + ev.x,
-                                            self.shape[0] * self.shape[1])
+            n_pixels = self.shape[0] * self.shape[1]
+            self._per_pixel = _FieldRuns(ev.x, ev.y, self._scale, np.arange(n_pixels), n_pixels, self.shape)
         value, grad_x, grad_y = self._evaluate(self._per_pixel, u[..., 0].ravel(), u[..., 1].ravel(), self._work,
                                                True)
         return value, np.stack([grad_x, grad_y], axis=-1).reshape(u.shape)
@@ -192,9 +200,9 @@ class VarianceLoss:
         gv = np.ascontiguousarray(grid_v, dtype=np.float64)
         out = np.zeros((gv.shape[0], gu.shape[0]))
         if self.n_events >= MIN_EVENTS:
-            ev = self.events
-            _grid_kernel(ev.x, ev.y, self._scale, gu, gv, *self._splat, self.shape[0], self.shape[1],
-                         max(1, numba.get_num_threads()), out)
+            one = self._one
+            _grid_kernel(one.run_x, one.run_y, one.run_flow, one.starts, one.scale, gu, gv, *self._splat,
+                         self.shape[0], self.shape[1], max(1, numba.get_num_threads()), out)
         return out
 
     def on_blocks(self, block: np.ndarray, block_shape: tuple[int, int]) -> BlockVarianceLoss:
@@ -215,12 +223,8 @@ class VarianceLoss:
 
     def _evaluate(self, runs, flow_x, flow_y, work, with_gradient):
         """``(value, grad_x, grad_y)`` per run (zeros, unread, without ``with_gradient``); image in ``work``."""
-        if runs.n_bands == 1:
-            warped_image_kernel(runs.x, runs.y, runs.scale, runs.starts, flow_x, flow_y, *self._splat, work.votes,
-                                work.scratch, work.image)
-        else:
-            _banded_image_kernel(runs.x, runs.y, runs.scale, runs.starts, runs.bounds, flow_x, flow_y, *self._splat,
-                                 work.bands, work.votes, work.scratch, work.image)
+        _field_image_kernel(runs.run_x, runs.run_y, runs.run_flow, runs.starts, runs.scale, runs.bounds, flow_x, flow_y,
+                            *self._splat, work.bands, work.votes, work.scratch, work.image)
         value, work.mean = _variance_kernel(work.image)
         grad_x = np.zeros(flow_x.shape[0])
         grad_y = np.zeros(flow_y.shape[0])
@@ -232,8 +236,8 @@ class VarianceLoss:
         """Add the gradient of the image in ``work`` (built at these flows) to ``grad_x, grad_y``."""
         d_votes = _back_kernel(work.image, work.mean, self._splat[4], self._splat[0], work.votes, work.scratch,
                                work.back)
-        _banded_gather_kernel(runs.x, runs.y, runs.scale, runs.starts, runs.bounds, flow_x, flow_y,
-                              *self._splat[:4], d_votes, grad_x, grad_y)
+        _field_gather_kernel(runs.run_x, runs.run_y, runs.run_flow, runs.starts, runs.scale, runs.bounds, flow_x,
+                             flow_y, *self._splat[:4], d_votes, grad_x, grad_y)
 
 
 class BlockVarianceLoss:
@@ -256,8 +260,8 @@ class BlockVarianceLoss:
         if block.size and (block.min() < 0 or block.max() >= n_blocks):
             raise ValueError(f"block indices must lie in [0, {n_blocks}), got {block.min()}..{block.max()}")
         ev = loss.events
-        group = np.ascontiguousarray(block, dtype=np.int64).reshape(-1)[ev.y * loss.shape[1] + ev.x]
-        self._runs = _Runs.grouped(ev.x, ev.y, loss._scale, group, n_blocks)
+        self._runs = _FieldRuns(ev.x, ev.y, loss._scale, np.ascontiguousarray(block, dtype=np.int64).reshape(-1),
+                                n_blocks, loss.shape)
         self._work = _Workspace(loss.shape, EVENT_BANDS)
         self._built_at: np.ndarray | None = None
         self._value = 0.0
@@ -342,28 +346,6 @@ def variance_loss(
 
 
 @numba.njit(cache=True, nogil=True)
-def _group_kernel(x, y, scale, group, n_groups, sorted_x, sorted_y, sorted_scale):
-    """Stable counting sort of the events by ``group`` (ints in ``[0, n_groups)``) into the ``sorted_`` arrays.
-
-    Returns ``starts``: group ``g`` holds sorted events ``starts[g]`` to
-    ``starts[g + 1]``, in their input order.
-    """
-    starts = np.zeros(n_groups + 1, np.int64)
-    for k in range(group.shape[0]):
-        starts[group[k] + 1] += 1
-    for g in range(n_groups):
-        starts[g + 1] += starts[g]
-    filled = starts[:-1].copy()
-    for k in range(group.shape[0]):
-        slot = filled[group[k]]
-        sorted_x[slot] = x[k]
-        sorted_y[slot] = y[k]
-        sorted_scale[slot] = scale[k]
-        filled[group[k]] = slot + 1
-    return starts
-
-
-@numba.njit(cache=True, nogil=True)
 def _variance_kernel(image):
     """``(-Var(image), mean(image))`` of a C-contiguous image."""
     values = image.reshape(-1)
@@ -374,33 +356,6 @@ def _variance_kernel(image):
         centred = values[i] - mean
         total += centred * centred
     return -total / n, mean
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _banded_image_kernel(x, y, scale, starts, bounds, flow_x, flow_y, gaussian, spread, edge, ratio, taps, bands,
-                         votes, scratch, out):
-    """:func:`~estimator.representation.warped_image_kernel` with the runs split into bands.
-
-    Band ``b`` (runs ``bounds[b]`` to ``bounds[b + 1]``) is splatted into
-    ``bands[b]`` by one thread; the images are added in band order.
-    """
-    n_bands = bounds.shape[0] - 1
-    for band in numba.prange(n_bands):
-        lo, hi = bounds[band], bounds[band + 1]
-        image = bands[band]
-        image[:, :] = 0.0
-        if gaussian:
-            gaussian_splat_kernel(x, y, scale, starts[lo:hi + 1], flow_x[lo:hi], flow_y[lo:hi], spread, edge, ratio,
-                                  image)
-        else:
-            vote_kernel(x, y, scale, starts[lo:hi + 1], flow_x[lo:hi], flow_y[lo:hi], image)
-    blurred = not gaussian and taps.shape[0] > 1
-    total = votes if blurred else out
-    total[:, :] = bands[0]
-    for band in range(1, n_bands):
-        total += bands[band]
-    if blurred:
-        blur_kernel(votes, taps, scratch, out)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -422,36 +377,199 @@ def _back_kernel(image, mean, taps, gaussian, residual, scratch, back):
     return back
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _banded_gather_kernel(x, y, scale, starts, bounds, flow_x, flow_y, gaussian, spread, edge, ratio, d_votes,
-                          grad_x, grad_y):
-    """Add ``dL/du`` of each run's events to ``grad_x[r], grad_y[r]``, ``d_votes`` being ``dL/dV``.
+@numba.njit(cache=True, nogil=True)
+def _pixel_runs_kernel(x, y, scale, pixel_flow, n_flows, h, w):
+    """The layout of :class:`_FieldRuns`: one run per pixel with events, the runs ordered by flow, then pixel.
 
-    One band of runs per thread (see :func:`_banded_image_kernel`); each run
-    is written by its band only.
+    ``pixel_flow`` (H W,) is the flow index of each pixel, in ``[0, n_flows)``.
+    Returns ``(run_x, run_y, run_flow, starts, flow_runs, sorted_scale)``: flow
+    ``f`` has runs ``flow_runs[f]`` to ``flow_runs[f + 1]``.
     """
-    for band in numba.prange(bounds.shape[0] - 1):
-        lo, hi = bounds[band], bounds[band + 1]
-        if gaussian:
-            _gaussian_gather(x, y, scale, starts[lo:hi + 1], flow_x[lo:hi], flow_y[lo:hi], spread, edge, ratio,
-                             d_votes, grad_x[lo:hi], grad_y[lo:hi])
-        else:
-            _bilinear_gather(x, y, scale, starts[lo:hi + 1], flow_x[lo:hi], flow_y[lo:hi], d_votes, grad_x[lo:hi],
-                             grad_y[lo:hi])
+    n_pixels = h * w
+    count = np.zeros(n_pixels, np.int64)
+    for k in range(x.shape[0]):
+        count[y[k] * w + x[k]] += 1
+    flow_runs = np.zeros(n_flows + 1, np.int64)
+    for pixel in range(n_pixels):
+        if count[pixel] > 0:
+            flow_runs[pixel_flow[pixel] + 1] += 1
+    for f in range(n_flows):
+        flow_runs[f + 1] += flow_runs[f]
+    n_runs = flow_runs[n_flows]
+    run_pixel = np.empty(n_runs, np.int64)
+    filled = flow_runs[:-1].copy()
+    for pixel in range(n_pixels):
+        if count[pixel] > 0:
+            run_pixel[filled[pixel_flow[pixel]]] = pixel
+            filled[pixel_flow[pixel]] += 1
+    run_x = np.empty(n_runs, np.int64)
+    run_y = np.empty(n_runs, np.int64)
+    run_flow = np.empty(n_runs, np.int64)
+    starts = np.zeros(n_runs + 1, np.int64)
+    slot = np.empty(n_pixels, np.int64)
+    for r in range(n_runs):
+        pixel = run_pixel[r]
+        run_y[r], run_x[r] = divmod(pixel, w)
+        run_flow[r] = pixel_flow[pixel]
+        slot[pixel] = starts[r]
+        starts[r + 1] = starts[r] + count[pixel]
+    sorted_scale = np.empty(x.shape[0])
+    for k in range(x.shape[0]):
+        pixel = y[k] * w + x[k]
+        sorted_scale[slot[pixel]] = scale[k]
+        slot[pixel] += 1
+    return run_x, run_y, run_flow, starts, flow_runs, sorted_scale
 
 
 @numba.njit(cache=True, nogil=True)
-def _bilinear_gather(x, y, scale, starts, flow_x, flow_y, d_votes, grad_x, grad_y):
-    """Add ``dL/du = -scale * dL/dx'`` of each run's events to its ``grad_x, grad_y``; ``d_votes`` is ``dL/dV``."""
+def _field_votes(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, image):
+    """Add the bilinear votes of runs ``lo`` to ``hi`` of a :class:`_FieldRuns` to ``image`` (H, W).
+
+    The same votes as :func:`estimator.representation.vote_kernel` at each
+    event's ``x' = x - scale * u``.
+    """
+    h, w = image.shape
+    flat = image.reshape(-1)
+    for run in range(lo, hi):
+        f = run_flow[run]
+        u = flow_x[f]
+        v = flow_y[f]
+        x0 = float(run_x[run])
+        y0 = float(run_y[run])
+        for k in range(starts[run], starts[run + 1]):
+            s = scale[k]
+            xs, ys = warped_point(x0, y0, s, u, v)
+            if 0.0 <= xs < w - 1 and 0.0 <= ys < h - 1:  # all four pixels inside: unsigned indices, no border tests
+                i0 = np.uint64(xs)
+                j0 = np.uint64(ys)
+                fx = xs - i0
+                fy = ys - j0
+                corner = j0 * np.uint64(w) + i0
+                flat[corner] += (1.0 - fx) * (1.0 - fy)
+                flat[corner + np.uint64(1)] += fx * (1.0 - fy)
+                flat[corner + np.uint64(w)] += (1.0 - fx) * fy
+                flat[corner + np.uint64(w + 1)] += fx * fy
+                continue
+            if not (-1.0 < xs < w and -1.0 < ys < h):
+                continue
+            i0 = int(np.floor(xs))
+            j0 = int(np.floor(ys))
+            fx = xs - i0
+            fy = ys - j0
+            if j0 >= 0:
+                if i0 >= 0:
+                    image[j0, i0] += (1.0 - fx) * (1.0 - fy)
+                if i0 + 1 < w:
+                    image[j0, i0 + 1] += fx * (1.0 - fy)
+            if j0 + 1 < h:
+                if i0 >= 0:
+                    image[j0 + 1, i0] += (1.0 - fx) * fy
+                if i0 + 1 < w:
+                    image[j0 + 1, i0 + 1] += fx * fy
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_splats(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, spread, edge, ratio, image):
+    """Add the Gaussian splats of runs ``lo`` to ``hi`` of a :class:`_FieldRuns` to ``image`` (H, W).
+
+    The same splats as :func:`estimator.splat.gaussian_splat_kernel`.
+    """
+    h, w = image.shape
+    flat = image.reshape(-1)
+    n = ratio.shape[0]
+    radius = n // 2
+    wx = np.empty(n)
+    wy = np.empty(n)
+    for run in range(lo, hi):
+        f = run_flow[run]
+        u = flow_x[f]
+        v = flow_y[f]
+        x0 = float(run_x[run])
+        y0 = float(run_y[run])
+        for k in range(starts[run], starts[run + 1]):
+            s = scale[k]
+            xs, ys = warped_point(x0, y0, s, u, v)
+            inside, col0, row0, fx, fy = gaussian_cell(xs, ys, radius, h, w)
+            if not inside:
+                continue
+            gaussian_taps(fx, radius, spread, edge, ratio, wx)
+            gaussian_taps(fy, radius, spread, edge, ratio, wy)
+            if col0 >= 0 and row0 >= 0 and col0 + n <= w and row0 + n <= h:  # the whole square: unsigned indices
+                corner = np.uint64(row0) * np.uint64(w) + np.uint64(col0)
+                for a in range(n):
+                    weight = wy[a]
+                    for b in range(np.uint64(n)):
+                        flat[corner + b] += weight * wx[b]
+                    corner += np.uint64(w)
+                continue
+            b_lo, b_hi = max(0, -col0), min(n, w - col0)
+            for a in range(max(0, -row0), min(n, h - row0)):
+                weight = wy[a]
+                row = image[row0 + a]
+                for b in range(b_lo, b_hi):
+                    row[col0 + b] += weight * wx[b]
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_band_image(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, gaussian, spread, edge, ratio,
+                      image):
+    image[:, :] = 0.0
+    if gaussian:
+        _field_splats(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, spread, edge, ratio, image)
+    else:
+        _field_votes(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, image)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _field_bands_parallel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge,
+                          ratio, bands):
+    for band in numba.prange(bounds.shape[0] - 1):
+        _field_band_image(run_x, run_y, run_flow, starts, scale, bounds[band], bounds[band + 1], flow_x, flow_y,
+                          gaussian, spread, edge, ratio, bands[band])
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_image_kernel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge, ratio,
+                        taps, bands, votes, scratch, out):
+    """The image of warped events of a :class:`_FieldRuns` into ``out``, one band per thread.
+
+    Band ``b`` is splatted into ``bands[b]`` (into ``votes`` or ``out``
+    directly for a single band) and the bands added in band order, so the
+    image does not depend on the thread count; bilinear votes are then
+    blurred by ``taps`` (one tap: no blur).
+    """
+    n_bands = bounds.shape[0] - 1
+    blurred = not gaussian and taps.shape[0] > 1
+    total = votes if blurred else out
+    if n_bands == 1:
+        _field_band_image(run_x, run_y, run_flow, starts, scale, bounds[0], bounds[1], flow_x, flow_y, gaussian,
+                          spread, edge, ratio, total)
+    else:
+        _field_bands_parallel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge,
+                              ratio, bands)
+        total[:, :] = bands[0]
+        for band in range(1, n_bands):
+            total += bands[band]
+    if blurred:
+        blur_kernel(votes, taps, scratch, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_bilinear_gather(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, d_votes, grad_x, grad_y):
+    """Add ``dL/du`` of runs ``lo`` to ``hi`` to their flows' ``grad_x, grad_y``; ``d_votes`` is ``dL/dV``."""
     h, w = d_votes.shape
     flat = d_votes.reshape(-1)
-    for run in range(flow_x.shape[0]):
-        u = flow_x[run]
-        v = flow_y[run]
+    for run in range(lo, hi):
+        f = run_flow[run]
+        u = flow_x[f]
+        v = flow_y[f]
+        x0 = float(run_x[run])
+        y0 = float(run_y[run])
         sum_x = 0.0
         sum_y = 0.0
         for k in range(starts[run], starts[run + 1]):
-            xs, ys = warped_position(x, y, scale, k, u, v)
+            s = scale[k]
+            xs, ys = warped_point(x0, y0, s, u, v)
             if 0.0 <= xs < w - 1 and 0.0 <= ys < h - 1:  # all four pixels inside: unsigned indices, no border tests
                 i = np.uint64(xs)
                 j = np.uint64(ys)
@@ -463,23 +581,27 @@ def _bilinear_gather(x, y, scale, starts, flow_x, flow_y, d_votes, grad_x, grad_
                 gc = flat[corner + np.uint64(w)]
                 gd = flat[corner + np.uint64(w + 1)]
             else:
-                inside, i0, j0, fx, fy = warped_cell(x, y, scale, k, u, v, h, w)
-                if not inside:
+                if not (-1.0 < xs < w and -1.0 < ys < h):
                     continue
+                i0 = int(np.floor(xs))
+                j0 = int(np.floor(ys))
+                fx = xs - i0
+                fy = ys - j0
                 ga = d_votes[j0, i0] if (j0 >= 0 and i0 >= 0) else 0.0
                 gb = d_votes[j0, i0 + 1] if (j0 >= 0 and i0 + 1 < w) else 0.0
                 gc = d_votes[j0 + 1, i0] if (j0 + 1 < h and i0 >= 0) else 0.0
                 gd = d_votes[j0 + 1, i0 + 1] if (j0 + 1 < h and i0 + 1 < w) else 0.0
             # x' = x - scale * u, so dx'/du = -scale.
-            sum_x -= scale[k] * ((1.0 - fy) * (gb - ga) + fy * (gd - gc))
-            sum_y -= scale[k] * ((1.0 - fx) * (gc - ga) + fx * (gd - gb))
-        grad_x[run] += sum_x
-        grad_y[run] += sum_y
+            sum_x -= s * ((1.0 - fy) * (gb - ga) + fy * (gd - gc))
+            sum_y -= s * ((1.0 - fx) * (gc - ga) + fx * (gd - gb))
+        grad_x[f] += sum_x
+        grad_y[f] += sum_y
 
 
 @numba.njit(cache=True, nogil=True)
-def _gaussian_gather(x, y, scale, starts, flow_x, flow_y, spread, edge, ratio, d_image, grad_x, grad_y):
-    """Add ``dL/du`` of each run's Gaussian splats to its ``grad_x, grad_y``; ``d_image`` is ``dL/dI``."""
+def _field_gaussian_gather(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, spread, edge, ratio,
+                           d_image, grad_x, grad_y):
+    """Add ``dL/du`` of runs ``lo`` to ``hi``'s Gaussian splats to their flows' gradients; ``d_image``: ``dL/dI``."""
     h, w = d_image.shape
     flat = d_image.reshape(-1)
     n = ratio.shape[0]
@@ -488,13 +610,17 @@ def _gaussian_gather(x, y, scale, starts, flow_x, flow_y, spread, edge, ratio, d
     wy = np.empty(n)
     sx = np.empty(n)
     sy = np.empty(n)
-    for run in range(flow_x.shape[0]):
-        u = flow_x[run]
-        v = flow_y[run]
+    for run in range(lo, hi):
+        f = run_flow[run]
+        u = flow_x[f]
+        v = flow_y[f]
+        x0 = float(run_x[run])
+        y0 = float(run_y[run])
         sum_x = 0.0
         sum_y = 0.0
         for k in range(starts[run], starts[run + 1]):
-            xs, ys = warped_position(x, y, scale, k, u, v)
+            s = scale[k]
+            xs, ys = warped_point(x0, y0, s, u, v)
             inside, col0, row0, fx, fy = gaussian_cell(xs, ys, radius, h, w)
             if not inside:
                 continue
@@ -526,17 +652,57 @@ def _gaussian_gather(x, y, scale, starts, flow_x, flow_y, spread, edge, ratio, d
                         plain += r * wx[b]
                     d_xs += wy[a] * along_x
                     d_ys += sy[a] * plain
-            sum_x -= scale[k] * d_xs
-            sum_y -= scale[k] * d_ys
-        grad_x[run] += sum_x
-        grad_y[run] += sum_y
+            sum_x -= s * d_xs
+            sum_y -= s * d_ys
+        grad_x[f] += sum_x
+        grad_y[f] += sum_y
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_band_gather(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, gaussian, spread, edge, ratio,
+                       d_votes, grad_x, grad_y):
+    if gaussian:
+        _field_gaussian_gather(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, spread, edge, ratio,
+                               d_votes, grad_x, grad_y)
+    else:
+        _field_bilinear_gather(run_x, run_y, run_flow, starts, scale, lo, hi, flow_x, flow_y, d_votes, grad_x,
+                               grad_y)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _grid_kernel(x, y, scale, grid_u, grid_v, gaussian, spread, edge, ratio, taps, h, w, n_bands, out):
-    """``out[j, i]`` = the loss at flow ``(grid_u[i], grid_v[j])``; one band of grid flows per thread."""
+def _field_gather_parallel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge,
+                           ratio, d_votes, grad_x, grad_y):
+    for band in numba.prange(bounds.shape[0] - 1):
+        _field_band_gather(run_x, run_y, run_flow, starts, scale, bounds[band], bounds[band + 1], flow_x, flow_y,
+                           gaussian, spread, edge, ratio, d_votes, grad_x, grad_y)
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_gather_kernel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge, ratio,
+                         d_votes, grad_x, grad_y):
+    """Add ``dL/du`` of a :class:`_FieldRuns` to ``grad_x, grad_y`` (per flow), one band per thread.
+
+    A band holds all the runs of its flows, so each flow is written by one band.
+    """
+    if bounds.shape[0] == 2:
+        _field_band_gather(run_x, run_y, run_flow, starts, scale, bounds[0], bounds[1], flow_x, flow_y, gaussian,
+                           spread, edge, ratio, d_votes, grad_x, grad_y)
+    else:
+        _field_gather_parallel(run_x, run_y, run_flow, starts, scale, bounds, flow_x, flow_y, gaussian, spread, edge,
+                               ratio, d_votes, grad_x, grad_y)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _grid_kernel(run_x, run_y, run_flow, starts, scale, grid_u, grid_v, gaussian, spread, edge, ratio, taps, h, w,
+                 n_bands, out):
+    """``out[j, i]`` = the loss at flow ``(grid_u[i], grid_v[j])``; one band of grid flows per thread.
+
+    The runs are a single flow's (:attr:`VarianceLoss._one`), and each value
+    is computed as :func:`_field_image_kernel` computes it for one band.
+    """
     n_flows = grid_u.shape[0] * grid_v.shape[0]
-    starts = np.array([0, x.shape[0]])
+    n_runs = run_x.shape[0]
+    blurred = not gaussian and taps.shape[0] > 1
     for band in numba.prange(n_bands):
         image = np.empty((h, w))
         votes = np.empty((h, w))
@@ -547,6 +713,8 @@ def _grid_kernel(x, y, scale, grid_u, grid_v, gaussian, spread, edge, ratio, tap
             jv, iu = divmod(index, grid_u.shape[0])
             flow_x[0] = grid_u[iu]
             flow_y[0] = grid_v[jv]
-            warped_image_kernel(x, y, scale, starts, flow_x, flow_y, gaussian, spread, edge, ratio, taps, votes,
-                                scratch, image)
+            _field_band_image(run_x, run_y, run_flow, starts, scale, 0, n_runs, flow_x, flow_y, gaussian, spread,
+                              edge, ratio, votes if blurred else image)
+            if blurred:
+                blur_kernel(votes, taps, scratch, image)
             out[jv, iu] = _variance_kernel(image)[0]

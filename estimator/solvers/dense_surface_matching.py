@@ -149,7 +149,7 @@ __all__ = [
 DEFAULT_LAMBDA_TV = 1.5
 """TV weight: a jump of 1 px/dt between neighbours costs as much as 1.5 dt of time-surface mismatch.
 
-On the sharp analytic scenes of tests/_dense_analytic.py every value from 1
+On the sharp analytic scenes of tsmsim.testing.analytic every value from 1
 to 2 gives AEE below 0.08 px per dt; at 0.5 and below the checkerboard's
 jumpy surfaces start to win over the smoothness term and outliers appear."""
 

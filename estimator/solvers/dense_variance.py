@@ -20,8 +20,11 @@ against the whole image's relative contrast.
 The data term is not convex and has no proximal map, so the solver is
 proximal gradient (forward-backward): ``u <- prox_{s lambda TV}(u - s grad)``
 with the exact gradient of :func:`estimator.losses.variance.variance_loss`,
-the TV proximal map by :func:`estimator.solvers.tv.tv_denoise` (Chambolle-Pock
-on ROF, dual warm-started between steps) and the step ``s`` found by
+the TV proximal map of :func:`estimator.solvers.tv.tv_denoise` (Chambolle-Pock
+on ROF, dual warm-started between steps; computed by :func:`_tv_prox_kernel`,
+the same arithmetic bit for bit, in one serial sweep per iteration rather than
+two parallel launches: on a shared 2-core machine a launch can wait
+milliseconds for a busy core, and a TV map makes twenty) and the step ``s`` found by
 backtracking on the usual sufficient-decrease test (Beck and Teboulle,
 SIAM J. Imaging Sci. 2, 2009). A trial step needs the data term's value
 only; its gradient is computed from the same image of warped events once
@@ -29,11 +32,17 @@ the step is accepted (:class:`~estimator.losses.variance.BlockVarianceLoss`),
 so a rejected trial costs one pass over the events and an accepted one two.
 With the patch solver's grid search for the start (130 single flows) and
 its refinement, an estimate makes about 350 passes over the events, and
-the TV maps take a quarter to a third of the time: the time grows with the
-event count (measured on this project's 2-core machine, shared, bilinear
-splat: 0.75 to 0.9 s for the catalogue's brick and grass windows, 280 000
-and 410 000 events, 2.3 s for tilted_plane's 1.4 million; Gaussian splat
-5 to 7 s; ``benchmarks/bench_variance.py``).
+the TV maps take a tenth to a fifth of the time: the time grows with the
+event count. Measured on this project's 2-core machine, bilinear splat, one
+numba thread, CPU seconds per estimate (the machine was shared with other
+work at a load average of 5 to 6, so wall times scattered by a factor of 2 to
+10, and with two threads the parallel launches waited on busy cores): brick
+(280 000 events) 1.13 s, grass (410 000) 0.84 s, checkerboard (621 000)
+1.74 s, checkerboard_blurred 1.47 s, rotation 1.24 s, tilted_plane (1.4
+million) 3.3 s; before the one-pixel runs of the variance kernels and the
+fused TV kernel, 1.53, 0.96, 2.28, 1.86, 1.50 and 4.4 s, with the same AEE
+to 0.001 px per dt (``benchmarks/bench_variance.py`` times wall clock). The
+Gaussian splat takes some 15 times a bilinear vote per event.
 
 Coarse to fine, but in the flow only: at level ``l`` the flow is constant
 on blocks of fine pixels (the cells of :func:`estimator.solvers.tv.pyramid_shapes`,
@@ -76,6 +85,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from estimator.defaults import DEFAULT_VARIANCE_SIGMA
@@ -89,7 +99,7 @@ from estimator.solvers.patch import (
     DEFAULT_SEARCH_RADIUS,
     estimate_patch_flow,
 )
-from estimator.solvers.tv import pyramid_shapes, tv_denoise, tv_norm
+from estimator.solvers.tv import pyramid_shapes, tv_norm
 from estimator.splat import DEFAULT_SPLAT, validate_splat
 from estimator.window import Window, require_window
 
@@ -198,6 +208,107 @@ class DenseVarianceParams:
             )
 
 
+@numba.njit(cache=True, nogil=True)
+def _tv_prox_kernel(f, weight, n_iterations, dual, p, u, u_bar, zero, out):
+    """:func:`estimator.solvers.tv.tv_denoise` of ``f`` (H, W, 2) into ``out``, in one sweep per iteration.
+
+    The same Chambolle-Pock iteration on ROF with ``tau = sigma = 1/sqrt(8)``,
+    the same arithmetic in the same order (so the same bits), with the dual
+    ``p`` (2, 2, H, W) planar (component, direction) and the primal ``u``,
+    ``u_bar`` (2, H, W): ``dual`` (planar, not modified) is projected on the
+    disc of ``weight`` into ``p``, then each iteration takes the dual step of
+    row ``y`` and the primal step of row ``y - 1`` in one pass (the primal
+    step of a row needs the new dual of that row and the one above, the dual
+    step the old ``u_bar`` of that row and the one below), one thread.
+    ``zero`` is a zero row of length W.
+    """
+    h, w = f.shape[0], f.shape[1]
+    step = 1.0 / math.sqrt(8.0)
+    for c in range(2):
+        for y in range(h):
+            for x in range(w):
+                u[c, y, x] = f[y, x, c]
+                u_bar[c, y, x] = f[y, x, c]
+                for d in range(2):
+                    q = dual[c, d, y, x]
+                    p[c, d, y, x] = q
+        for y in range(h):
+            p0 = p[c, 0, y]
+            p1 = p[c, 1, y]
+            for x in range(w):
+                norm = math.sqrt(p0[x] ** 2 + p1[x] ** 2)
+                if norm > weight:
+                    p0[x] *= weight / norm
+                    p1[x] *= weight / norm
+    radius_squared = weight * weight
+    for _ in range(n_iterations):
+        for y in range(h + 1):
+            if y < h:
+                y_next = y + 1 if y + 1 < h else h - 1
+                for c in range(2):
+                    ub = u_bar[c, y]
+                    ubn = u_bar[c, y_next]
+                    p0 = p[c, 0, y]
+                    p1 = p[c, 1, y]
+                    for x in range(w - 1):
+                        q0 = p0[x] + step * (ub[x + 1] - ub[x])
+                        q1 = p1[x] + step * (ubn[x] - ub[x])
+                        norm_squared = q0 * q0 + q1 * q1
+                        if norm_squared > radius_squared:
+                            shrink = weight / math.sqrt(norm_squared)
+                            q0 *= shrink
+                            q1 *= shrink
+                        p0[x] = q0
+                        p1[x] = q1
+                    x = w - 1
+                    q0 = p0[x] + step * (ub[x] - ub[x])
+                    q1 = p1[x] + step * (ubn[x] - ub[x])
+                    norm_squared = q0 * q0 + q1 * q1
+                    if norm_squared > radius_squared:
+                        shrink = weight / math.sqrt(norm_squared)
+                        q0 *= shrink
+                        q1 *= shrink
+                    p0[x] = q0
+                    p1[x] = q1
+            if y >= 1:
+                r = y - 1
+                for c in range(2):
+                    p0 = p[c, 0, r]
+                    p1 = p[c, 1, r] if r < h - 1 else zero
+                    p1u = p[c, 1, r - 1] if r > 0 else zero
+                    ur = u[c, r]
+                    ubr = u_bar[c, r]
+                    fr = f[r, :, c]
+                    if w == 1:
+                        old = ur[0]
+                        div = p1[0] - p1u[0]
+                        new = (old + step * div + step * fr[0]) / (1.0 + step)
+                        ur[0] = new
+                        ubr[0] = new + (new - old)
+                        continue
+                    old = ur[0]
+                    div = p0[0] + p1[0] - p1u[0]
+                    new = (old + step * div + step * fr[0]) / (1.0 + step)
+                    ur[0] = new
+                    ubr[0] = new + (new - old)
+                    for x in range(1, w - 1):
+                        old = ur[x]
+                        div = p0[x] - p0[x - 1] + p1[x] - p1u[x]
+                        new = (old + step * div + step * fr[x]) / (1.0 + step)
+                        ur[x] = new
+                        ubr[x] = new + (new - old)
+                    x = w - 1
+                    old = ur[x]
+                    div = 0.0 - p0[x - 1] + p1[x] - p1u[x]
+                    new = (old + step * div + step * fr[x]) / (1.0 + step)
+                    ur[x] = new
+                    ubr[x] = new + (new - old)
+    for y in range(h):
+        for x in range(w):
+            for c in range(2):
+                out[y, x, c] = u[c, y, x]
+
+
 def _block_index(shape: tuple[int, int], shapes: list[tuple[int, int]], scale: float) -> list[np.ndarray]:
     """For each level, the (H, W) int64 index of the block (flattened level pixel) of every fine pixel."""
     h, w = shape
@@ -224,13 +335,17 @@ def _proximal_gradient(
     grad = grad / norm
     largest = float(np.abs(grad).max())
     step = FIRST_STEP_MOVE / largest if largest > 0 else 1.0
-    dual = None
+    lh, lw = flow.shape[:2]
+    dual = np.zeros((2, 2, lh, lw))
+    primal, primal_bar, zero = np.empty((2, lh, lw)), np.empty((2, lh, lw)), np.zeros(lw)
     evaluations = 1
     steps = 0
     converged = False
     for _ in range(params.n_steps):
         while True:
-            candidate, candidate_dual = tv_denoise(flow - step * grad, step * weight, params.n_tv_iterations, dual)
+            candidate, candidate_dual = np.empty((lh, lw, 2)), np.empty((2, 2, lh, lw))
+            _tv_prox_kernel(flow - step * grad, step * weight, params.n_tv_iterations, dual, candidate_dual, primal,
+                            primal_bar, zero, candidate)
             move = candidate - flow
             if float(np.abs(move).max()) < MIN_TRIAL_MOVE:
                 converged = True
