@@ -2,8 +2,7 @@
 
 The scene: a 200 x 130 px rectangle filled with a sharp checkerboard (16 px
 squares) on a dark ground, translating at 2, -1 px per dt, dt = 5 ms,
-tau = 50 ms, exact event times (the generator of the tests,
-``tests/_dense_analytic.py``): some 60 000 events in ``(t0 - tau, t0 + dt]``.
+tau = 50 ms, exact event times (:mod:`tsmsim.testing.analytic`): some 60 000 events in ``(t0 - tau, t0 + dt]``.
 
 Prints, after JIT warm-up, the median and fastest wall time of repeated runs
 (on a shared machine the fastest is the least disturbed) of
@@ -31,21 +30,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
 import numba
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from _dense_analytic import checkerboard_events, pattern_events, pattern_frame, textured_rectangle  # noqa: E402
-
-from estimator import Window  # noqa: E402
-from estimator.representation import DEFAULT_SURFACE_VARIANT, available_surface_variants  # noqa: E402
-from estimator.solvers.dense_surface_matching import DenseParams, dense_surface_matching_flow  # noqa: E402
-from estimator.solvers.dense_variance import dense_variance_flow  # noqa: E402
+from estimator import Window
+from estimator.representation import DEFAULT_SURFACE_VARIANT, available_surface_variants
+from estimator.solvers.dense_surface_matching import DenseParams, dense_surface_matching_flow
+from estimator.solvers.dense_variance import dense_variance_flow
+from tsmsim.testing.analytic import checkerboard_events, pattern_events, pattern_frame, textured_rectangle
 
 SHAPE = (260, 346)
 FLOW = np.array([2.0, -1.0])

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
 # One BLAS thread: L-BFGS-B's 2 x 2 algebra gains nothing from threads, and their
 # spinning disturbs the timings on a shared machine. Set before numpy loads BLAS.
@@ -23,20 +21,19 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from _analytic_events import translating_checkerboard  # noqa: E402
-
 from estimator import Window  # noqa: E402
 from estimator.defaults import DEFAULT_DT, DEFAULT_TAU  # noqa: E402
 from estimator.losses import make_loss  # noqa: E402
 from estimator.solvers.patch import estimate_patch_flow, loss_landscape  # noqa: E402
+from tsmsim.testing.analytic import checkerboard_events  # noqa: E402
 
 SHAPE = (32, 32)
 SQUARE = 8.0
 FLOWS = ((0.6, 0.45), (1.3, -0.7))
 """True flows in px per dt: at the first both losses are accurate, at the second the
 checkerboard's jumpy time surfaces bias surface matching and its refinement works longest."""
+BOARD_OFFSET = (SQUARE + 0.25, 0.25)
+"""Px: the corner of a dark square at t = 0 (a bright one at (0.25, 0.25)), off the pixel centres."""
 T0 = 0.1
 WINDOW = Window(T0, DEFAULT_TAU, DEFAULT_DT)
 
@@ -60,7 +57,8 @@ class _Timing:
 
 def _bench_scene(flow: tuple[float, float], repeats: int) -> None:
     velocity = (flow[0] / DEFAULT_DT, flow[1] / DEFAULT_DT)
-    events = translating_checkerboard(SHAPE, SQUARE, velocity, T0 - DEFAULT_TAU - DEFAULT_DT, T0 + 2 * DEFAULT_DT)
+    events = checkerboard_events(SHAPE, velocity, T0 - DEFAULT_TAU - DEFAULT_DT, T0 + 2 * DEFAULT_DT, square=SQUARE,
+                                 offset=BOARD_OFFSET)
     window = np.count_nonzero(WINDOW.contains(events.t))
     print(f"checkerboard ({SQUARE:g} px squares) in a {SHAPE[1]}x{SHAPE[0]} patch, tau {DEFAULT_TAU * 1e3:g} ms, "
           f"dt {DEFAULT_DT * 1e3:g} ms, {window} events in (t0 - tau, t0 + dt], true flow {flow} px per dt")

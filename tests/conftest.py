@@ -1,18 +1,11 @@
-"""Hypothesis profiles: ``ci`` (fast, derandomised, the default) and ``thorough``.
+"""Hypothesis profiles of this project's tests: ``tsmsim-ci`` by default (fast, derandomised).
 
-Select with ``TSMSIM_HYPOTHESIS_PROFILE=thorough``.
+Select another with ``TSMSIM_HYPOTHESIS_PROFILE=thorough`` (or ``--tsmsim-profile=thorough``);
+see :mod:`tsmsim.testing.profiles`.
 """
 
 import os
 
-from hypothesis import HealthCheck, settings
+from tsmsim.testing.profiles import PROFILE_ENV, load_profile
 
-settings.register_profile(
-    "ci", max_examples=25, derandomize=True, deadline=None,
-    suppress_health_check=[HealthCheck.too_slow], print_blob=True,
-)
-settings.register_profile(
-    "thorough", max_examples=500, deadline=None,
-    suppress_health_check=[HealthCheck.too_slow], print_blob=True,
-)
-settings.load_profile(os.environ.get("TSMSIM_HYPOTHESIS_PROFILE", "ci"))
+load_profile(os.environ.get(PROFILE_ENV, "ci"))

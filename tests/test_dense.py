@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from _dense_analytic import checkerboard_events, pattern_events, rectangle_events, textured_rectangle
+from estimator.losses.variance import PARALLEL_MIN_EVENTS
 from estimator.metrics import flow_warp_loss
 from estimator.representation import EventArrays
 from estimator.solvers.dense_surface_matching import (
@@ -18,7 +18,7 @@ from estimator.solvers.dense_surface_matching import (
     prox_two_abs_linear,
 )
 from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, dense_params
-from estimator.solvers.dense_variance import DenseVarianceParams, dense_variance_flow
+from estimator.solvers.dense_variance import DenseVarianceParams, _tv_prox_kernel, dense_variance_flow
 from estimator.solvers.tv import (
     PARALLEL_MIN_PIXELS,
     _box_dual_ascent_kernel,
@@ -35,6 +35,7 @@ from estimator.solvers.tv import (
     upsample_flow,
 )
 from estimator.window import Window
+from tsmsim.testing.analytic import checkerboard_events, pattern_events, rectangle_events, textured_rectangle
 
 DT = 0.005
 TAU = 0.050
@@ -464,3 +465,34 @@ def test_variance_solver_never_loses_contrast_from_its_start(rectangle):
     result = dense_variance_flow(events, shape, WINDOW, DenseVarianceParams(initial="zero", n_steps=5))
     assert sum(level["steps"] for level in result.info["levels"]) > 0
     assert flow_warp_loss(events, shape, WINDOW, result.flow) >= 1.0
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (7, 1), (2, 3), (33, 44), (130, 173)])
+def test_variance_solvers_tv_map_is_tv_denoise_bit_for_bit(shape):
+    # The fused serial kernel does tv_denoise's arithmetic in its order, with a planar dual.
+    rng = np.random.default_rng(sum(shape))
+    f = rng.normal(size=shape + (2,))
+    dual = rng.normal(size=shape + (2, 2)) * 0.3
+    expected, expected_dual = tv_denoise(f, 0.2, 7, dual)
+    h, w = shape
+    out, p = np.empty(shape + (2,)), np.empty((2, 2, h, w))
+    planar = np.ascontiguousarray(dual.transpose(2, 3, 0, 1))
+    _tv_prox_kernel(f, 0.2, 7, planar, p, np.empty((2, h, w)), np.empty((2, h, w)), np.zeros(w), out)
+    np.testing.assert_array_equal(out, expected)
+    np.testing.assert_array_equal(p.transpose(2, 3, 0, 1), expected_dual)
+    np.testing.assert_array_equal(planar, dual.transpose(2, 3, 0, 1))  # the warm start is not modified
+
+
+def test_variance_solver_is_deterministic_across_thread_counts():
+    shape = (96, 104)  # enough events for the banded (parallel) kernels of the dense levels
+    events = checkerboard_events(shape, VELOCITY, T0 - TAU - DT, T0 + DT, square=8)
+    assert WINDOW.contains(events.t).sum() >= PARALLEL_MIN_EVENTS
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        single = dense_variance_flow(events, shape, WINDOW)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        parallel = dense_variance_flow(events, shape, WINDOW)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(single.flow, parallel.flow)

@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from _dense_analytic import checkerboard_events
 from estimator import (
     DENSE_METHODS, LOSSES, EventArrays, FlowEstimate, Window, dense_flow, estimate_flow, estimate_patch_flow,
     event_mask, make_loss,
 )
 from estimator.solvers import dense_params
+from tsmsim.testing.analytic import checkerboard_events
 
 WINDOW = Window(0.1)
 SHAPE = (32, 40)

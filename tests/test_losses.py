@@ -7,7 +7,6 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from _analytic_events import translating_rectangle
 from estimator.losses import (
     LOSSES, RHOS, available_losses, available_rhos, get_rho, loss_options, make_loss, register_loss,
     surface_matching_loss, variance_loss,
@@ -16,6 +15,7 @@ from estimator.representation import (
     DEFAULT_SURFACE_VARIANT, SURFACE_VARIANTS, EventArrays, SurfaceVariant, surface_variant, time_surfaces,
 )
 from estimator.window import Window
+from tsmsim.testing.analytic import rectangle_events
 
 SHAPE = (7, 8)
 T0, TAU, DT = 0.1, 0.02, 0.004
@@ -223,9 +223,8 @@ EXACT_FLOW = (2, -1)
 
 def _exact_rectangle_events():
     velocity = (EXACT_FLOW[0] / EXACT_DT, EXACT_FLOW[1] / EXACT_DT)
-    return translating_rectangle(
-        EXACT_SHAPE, (24.5, 16.5, 34.5, 26.5), velocity, 0.0, EXACT_T0 + 2 * EXACT_DT, t_corners=EXACT_T0,
-    )
+    return rectangle_events(EXACT_SHAPE, velocity, 0.0, EXACT_T0 + 2 * EXACT_DT, corner=(24.5, 16.5), size=(10.0, 10.0),
+                            t_pattern=EXACT_T0)
 
 
 def test_shifted_surface_at_x_plus_u_equals_surface_at_x_for_integer_flow():
@@ -262,7 +261,8 @@ def test_surface_matching_loss_is_zero_at_true_integer_flow_and_positive_at_othe
 def test_variance_loss_is_least_at_the_true_flow(flow, sigma):
     # A rectangle that stays inside the image over the whole window (no votes lost at the border).
     velocity = (flow[0] / DT, flow[1] / DT)
-    events = translating_rectangle((48, 48), (19.0, 19.0, 29.0, 29.0), velocity, 0.0, T0 + 2 * DT, t_corners=T0)
+    events = rectangle_events((48, 48), velocity, 0.0, T0 + 2 * DT, corner=(19.0, 19.0), size=(10.0, 10.0),
+                              t_pattern=T0)
     loss = make_loss("variance", events, (48, 48), Window(T0, 0.04, DT), sigma=sigma)
     at_truth = loss(np.array(flow))[0]
     for offset in [(0.1, 0), (-0.1, 0), (0, 0.1), (0, -0.1), (0.3, 0.3), (-0.5, 0.2), (1, -1)]:
@@ -291,7 +291,7 @@ def test_empty_and_one_event_windows_give_zero_loss_and_zero_gradient(name, opti
 
 
 def test_variance_loss_function_matches_the_registry_entry():
-    events = translating_rectangle((20, 20), (5.0, 5.0, 12.0, 12.0), (200.0, 100.0), 0.0, T0 + DT, t_corners=T0)
+    events = rectangle_events((20, 20), (200.0, 100.0), 0.0, T0 + DT, corner=(5.0, 5.0), size=(7.0, 7.0), t_pattern=T0)
     times = dict(t_ref=T0, dt=DT, t_start=WINDOW.start, t_end=WINDOW.end)
     direct = variance_loss(events, (20, 20), np.array([0.8, 0.4]), **times, sigma=1.0)
     registered = make_loss("variance", events, (20, 20), WINDOW, sigma=1.0)(np.array([0.8, 0.4]))

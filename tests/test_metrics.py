@@ -8,7 +8,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from _dense_analytic import checkerboard_events
 from estimator.metrics import (
     OUTLIER_RELATIVE,
     OUTLIER_THRESHOLDS_PX_PER_DT,
@@ -24,6 +23,7 @@ from estimator.metrics import (
 from estimator.representation import EventArrays
 from estimator.units import from_velocity, to_displacement, to_velocity
 from estimator.window import Window
+from tsmsim.testing.analytic import checkerboard_events
 
 _component = st.floats(-50, 50, allow_nan=False, width=64)
 _flows = arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 6), st.just(2)), elements=_component)

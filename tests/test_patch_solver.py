@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from _analytic_events import translating_rectangle
 from estimator.defaults import DEFAULT_DT
 from estimator.losses import available_losses, make_loss
 from estimator.representation import EventArrays
 from estimator.solvers.patch import estimate_patch_flow, loss_landscape, patch_events
 from estimator.window import Window
+from tsmsim.testing.analytic import rectangle_events
 
 T0 = 0.1
 WINDOW = Window(T0)
@@ -37,8 +37,8 @@ def _rectangle_in_patch(flow, shape=PATCH, t_corners=T0):
     """
     velocity = (flow[0] / DEFAULT_DT, flow[1] / DEFAULT_DT)
     cy, cx = shape[0] / 2, shape[1] / 2
-    corners = (cx - 5.0, cy - 4.0, cx + 5.0, cy + 4.0)
-    return translating_rectangle(shape, corners, velocity, 0.0, T0 + 2 * DEFAULT_DT, t_corners=t_corners)
+    return rectangle_events(shape, velocity, 0.0, T0 + 2 * DEFAULT_DT, corner=(cx - 5.0, cy - 4.0), size=(10.0, 8.0),
+                            t_pattern=t_corners)
 
 
 @pytest.mark.parametrize("name", available_losses())

@@ -8,13 +8,12 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from _analytic_events import translating_rectangle
-from _dense_analytic import pattern_events, textured_rectangle
 from estimator import Window, image_of_warped_events, make_loss
 from estimator.losses import loss_options, variance_loss
 from estimator.representation import EventArrays, blur_kernel, gaussian_weights
 from estimator.solvers import DenseVarianceParams
 from estimator.splat import DEFAULT_SPLAT, MIN_GAUSSIAN_SIGMA, SPLATS, gaussian_radius
+from tsmsim.testing.analytic import pattern_events, rectangle_events, textured_rectangle
 
 T0, TAU, DT = 0.1, 0.05, 0.005
 WINDOW = Window(T0, TAU, DT)
@@ -179,8 +178,8 @@ def test_gaussian_splat_variance_is_smooth_across_the_axis(velocity, corner, sig
     # A sharp rectangle in pure translation; at v = 0 every event sits on its own pixel row.
     flow = np.array(velocity)
     x0, y0 = corner
-    events = translating_rectangle((64, 64), (x0, y0, x0 + 14.0, y0 + 11.0), tuple(flow / DT), 0.0, T0 + DT,
-                                   t_corners=T0)
+    events = rectangle_events((64, 64), tuple(flow / DT), 0.0, T0 + DT, corner=(x0, y0), size=(14.0, 11.0),
+                              t_pattern=T0)
     loss = make_loss("variance", events, (64, 64), WINDOW, sigma=sigma, splat="gaussian")
     u, h = flow[0], 0.05
     left, right = _loss_along_v(loss, u, [-h, h])
@@ -196,7 +195,8 @@ def test_gaussian_splat_variance_is_smooth_across_the_axis(velocity, corner, sig
 
 def test_bilinear_variance_has_a_kink_at_the_axis_and_gaussian_has_none():
     flow = np.array([1.3, 0.45])
-    events = translating_rectangle((64, 64), (20.0, 22.0, 36.0, 34.0), tuple(flow / DT), 0.0, T0 + DT, t_corners=T0)
+    events = rectangle_events((64, 64), tuple(flow / DT), 0.0, T0 + DT, corner=(20.0, 22.0), size=(16.0, 12.0),
+                              t_pattern=T0)
     jumps = {}
     for splat in SPLATS:
         loss = make_loss("variance", events, (64, 64), WINDOW, splat=splat)
@@ -301,7 +301,8 @@ def test_the_splat_is_an_option_of_the_patch_and_dense_estimates(dense):
     from estimator import estimate_flow
 
     flow = np.array([1.3, 0.45])
-    events = translating_rectangle((40, 40), (14.0, 12.0, 26.0, 22.0), tuple(flow / DT), 0.0, T0 + DT, t_corners=T0)
+    events = rectangle_events((40, 40), tuple(flow / DT), 0.0, T0 + DT, corner=(14.0, 12.0), size=(12.0, 10.0),
+                              t_pattern=T0)
     options = {"n_steps": 2} if dense else {}
     results = {splat: estimate_flow(events, (40, 40), WINDOW, "variance", dense=dense, splat=splat, **options)
                for splat in SPLATS}

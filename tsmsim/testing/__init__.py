@@ -10,7 +10,9 @@ Four modules, one concept each:
 - :mod:`tsmsim.testing.check`: :func:`check_estimator`, the property suite run
   against any callable that maps an event window to a flow;
 - :mod:`tsmsim.testing.laws`: the laws an ESIM-like simulator obeys, checked on
-  plain arrays, for users who write their own simulator.
+  plain arrays, for users who write their own simulator;
+- :mod:`tsmsim.testing.profiles`: the hypothesis profiles ``tsmsim-ci`` (fast,
+  derandomised) and ``tsmsim-thorough``, selected by ``TSMSIM_HYPOTHESIS_PROFILE``.
 
 The pytest plugin (:mod:`tsmsim.testing.plugin`, registered by entry point)
 gives any test suite the fixtures ``tsmsim_check``, ``tsmsim_scene``,
@@ -35,15 +37,18 @@ _EXPORTS = {
         "LawResult", "ThresholdCrossings", "check_event_counts", "check_event_stream", "check_flow_integrates",
         "check_refractory_gap", "event_counts", "integrate_flow", "threshold_crossings",
     ),
+    "profiles": ("load_profile",),
     "strategies": ("SimulatedWindow", "simulate_window"),
 }
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
-__all__ = sorted(_MODULE_OF) + ["analytic", "check", "laws", "strategies"]
+_MODULES = ("analytic", "check", "laws", "plugin", "profiles", "strategies")
+
+__all__ = sorted(_MODULE_OF) + list(_MODULES)
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("analytic", "check", "laws", "strategies", "plugin"):
+    if name in _MODULES:
         return importlib.import_module(f"tsmsim.testing.{name}")
     if name in _MODULE_OF:
         return getattr(importlib.import_module(f"tsmsim.testing.{_MODULE_OF[name]}"), name)
