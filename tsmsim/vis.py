@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tsmsim.events import Events
-from tsmsim.io._atomic import AtomicTarget
+from tsmsim.io import AtomicTarget
 
 __all__ = ["event_frame", "intensity_strip", "preview_image", "save_png", "write_preview"]
 

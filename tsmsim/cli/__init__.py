@@ -3,7 +3,8 @@
 One module per group of verbs:
 
 * :mod:`tsmsim.cli.simulation`: ``scenes``, ``simulate``, ``preview``, ``info``;
-* :mod:`tsmsim.cli.estimation`: ``estimate``, ``evaluate``, ``demo``.
+* :mod:`tsmsim.cli.estimation`: ``estimate``, ``evaluate``, ``demo``;
+* :mod:`tsmsim.cli.regress`: ``regress record``, ``regress check``.
 
 Every verb has ``--help``. Bad input ends in one line on stderr and exit
 status 2, never a traceback; SIGTERM and SIGINT remove the partial output
@@ -16,7 +17,7 @@ import argparse
 import os
 import sys
 
-from tsmsim.cli import estimation, simulation
+from tsmsim.cli import estimation, regress, simulation
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     simulation.add_commands(sub)
     estimation.add_commands(sub)
+    regress.add_commands(sub)
     return parser
 
 

@@ -64,7 +64,7 @@ from tsmsim.io.flow import FlowFile, read_flow, write_flow
 from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, open_ground_truth
 
 __all__ = [
-    "FORMATS", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
+    "FORMATS", "AtomicTarget", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
     "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
     "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_events", "write_flow",
 ]
