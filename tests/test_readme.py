@@ -1,4 +1,4 @@
-"""The README's Use section runs as written: its shell commands and its Python example."""
+"""The README runs as written: the Use section's shell commands and Python example, and the test-kit example."""
 
 import re
 import subprocess
@@ -8,10 +8,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _use_section_blocks(language: str) -> list[str]:
+def _section_blocks(heading: str, language: str) -> list[str]:
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Use", 1)[1].split("\n## ", 1)[0]
+    section = text.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
     return re.findall(rf"```{language}\n(.*?)```", section, flags=re.S)
+
+
+def _use_section_blocks(language: str) -> list[str]:
+    return _section_blocks("Use", language)
 
 
 def test_the_use_commands_run_as_written(tmp_path):
@@ -31,3 +35,11 @@ def test_the_python_example_runs_as_written():
     done = subprocess.run([sys.executable, "-c", example], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("(260, 346, 2)")
+
+
+def test_the_test_kit_example_prints_a_passing_report(capsys):
+    # In this process: the check's scenes are cached, shared with tests/test_testing_check.py.
+    (example,) = _section_blocks("Test your own estimator", "python")
+    exec(compile(example, "README example", "exec"), {"__name__": "readme_example"})
+    report = capsys.readouterr().out
+    assert report.startswith("check_estimator (dense estimator): passed all 10 properties"), report

@@ -301,7 +301,8 @@ class CheckReport:
             mine = [r for r in self.results if r.property == name]
             failing = [r for r in mine if not r.passed]
             rows.append(failing[0] if failing else max(mine, key=_worst_first(name)))
-        verdict = "passed" if self.passed else f"FAILED {len(self.failures)} of {len(rows)} properties"
+        verdict = (f"passed all {len(rows)} properties" if self.passed
+                   else f"FAILED {len(self.failures)} of {len(rows)} properties")
         return f"check_estimator ({self.kind} estimator): {verdict}\n{self._table(rows)}"
 
     def raise_on_failure(self) -> None:
