@@ -17,11 +17,16 @@ by numpy) took, on this 2-core machine in the same session, 3.3 s (brick) and 2.
 per estimate with the bilinear splat, 12.8 s on tilted_plane (1.4 M events); see
 docs/results.md for the table it came from (2,962 and 2,368 ms there).
 
-With one-pixel runs in the variance kernels and the fused serial TV map (this version), one
-numba thread, CPU seconds per estimate at a load average of 5 to 6 (wall times then scatter by
-2 to 10 times, more with two threads): brick 1.13 s (1.53 before), grass 0.84 (0.96),
-checkerboard 1.74 (2.28), checkerboard_blurred 1.47 (1.86), rotation 1.24 (1.50),
-tilted_plane 3.3 (4.4); the 1 s target per window is not reached on that machine.
+With one-pixel runs in the variance kernels and the fused serial TV map, one numba thread, CPU
+seconds per estimate at a load average of 5 to 6: brick 1.13 s, grass 0.84, checkerboard 1.74,
+checkerboard_blurred 1.47, rotation 1.24, tilted_plane 3.3. With the start's grid searches on a
+subsample of some 50 000 events, a branch-free TV row kernel and faster backtracking on a level
+that starts on a kink (this version; the same flows except the checkerboard's, AEE 0.0584 to
+0.0578), alternating with the previous version in one process at a load average of 5 to 13:
+brick 0.98 s (1.21), grass 0.53 (0.83), checkerboard 1.28 (1.65), tilted_plane 2.28 (3.15).
+This script at a load average of about 2, fastest of 3 wall times, bilinear: two threads brick
+728 ms, grass 421, checkerboard 954, tilted_plane 1576; one thread 895, 513, 1249, 2198. The
+1 s target per window is met up to some 600 000 events, not on tilted_plane's 1.4 million.
 
 Run: ``.venv/bin/python benchmarks/bench_variance.py [--repeats N] [--scenes brick grass] [--splat bilinear]``
 """

@@ -496,3 +496,23 @@ def test_variance_solver_is_deterministic_across_thread_counts():
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(single.flow, parallel.flow)
+
+
+def test_variance_global_start_on_a_subsample_matches_the_full_search(checkerboard, monkeypatch):
+    # With many events the grid searches of the start run on every k-th event, then the best grid
+    # point is checked against its neighbours and refined on all events: here the same start.
+    import estimator.solvers.dense_variance as dense_variance
+    from estimator.losses.registry import make_loss
+    from estimator.representation import select_window
+    from estimator.solvers.patch import estimate_patch_flow
+
+    shape, events = checkerboard
+    ev = select_window(events, shape, t_start=WINDOW.start, t_end=WINDOW.end)
+    params = DenseVarianceParams()
+    loss = make_loss("variance", ev, shape, WINDOW, sigma=params.sigma, splat=params.splat)
+    full = estimate_patch_flow(loss, search_radius=params.global_search_radius, grid_step=params.global_grid_step).flow
+    np.testing.assert_array_equal(dense_variance._global_start(loss, ev, shape, WINDOW, params), full)  # k <= 1
+    monkeypatch.setattr(dense_variance, "GLOBAL_SEARCH_EVENTS", ev.t.shape[0] // 4)  # k = 4
+    sub = dense_variance._global_start(loss, ev, shape, WINDOW, params)
+    np.testing.assert_allclose(sub, full, atol=1e-6)
+    np.testing.assert_allclose(sub, TRUE_FLOW, atol=0.02)

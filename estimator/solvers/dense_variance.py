@@ -30,18 +30,27 @@ SIAM J. Imaging Sci. 2, 2009). A trial step needs the data term's value
 only; its gradient is computed from the same image of warped events once
 the step is accepted (:class:`~estimator.losses.variance.BlockVarianceLoss`),
 so a rejected trial costs one pass over the events and an accepted one two.
-With the patch solver's grid search for the start (130 single flows) and
-its refinement, an estimate makes about 350 passes over the events, and
-the TV maps take a tenth to a fifth of the time: the time grows with the
-event count. Measured on this project's 2-core machine, bilinear splat, one
-numba thread, CPU seconds per estimate (the machine was shared with other
-work at a load average of 5 to 6, so wall times scattered by a factor of 2 to
-10, and with two threads the parallel launches waited on busy cores): brick
-(280 000 events) 1.13 s, grass (410 000) 0.84 s, checkerboard (621 000)
-1.74 s, checkerboard_blurred 1.47 s, rotation 1.24 s, tilted_plane (1.4
-million) 3.3 s; before the one-pixel runs of the variance kernels and the
-fused TV kernel, 1.53, 0.96, 2.28, 1.86, 1.50 and 4.4 s, with the same AEE
-to 0.001 px per dt (``benchmarks/bench_variance.py`` times wall clock). The
+The start's grid searches (130 single flows) run on every ``k``-th event in time
+order, some 50 000 to 100 000 of them (:data:`GLOBAL_SEARCH_EVENTS`), then its best
+grid point and neighbours and the refinement on all events
+(:func:`_global_start`): on the 11 catalogue scenes and 4 own scenes this gives
+the same start, to the last printed digit, as the full search. The four levels
+then make about 170 passes over the events (15 steps each, about 1.9 trials
+per step), and the TV maps take a tenth to a fifth of the time: the time grows
+with the event count. Measured on this project's 2-core machine, bilinear
+splat, one numba thread, CPU seconds per estimate at a load average of 5 to 13
+(best of 2, this version and the one before it alternating in one process):
+brick (280 000 events) 0.98 s (1.21 before), grass (410 000) 0.53 (0.83),
+checkerboard (621 000) 1.28 (1.65), checkerboard_blurred 1.16 (1.46), gravel
+0.99 (1.30), rotation 1.06 (1.23), tilted_plane (1.4 million) 2.28 (3.15); the
+flows are the same bits except the checkerboard's (AEE 0.0584 to 0.0578 px per
+dt, :data:`STALL_REJECTIONS`). With two threads, at a load average of about 2:
+brick 0.73 s wall, grass 0.43, checkerboard 0.96 to 1.3, tilted_plane 1.6 to
+2.9. Reaching 1 s on the largest windows would take fewer passes: halving the
+TV iterations, accepting any descent, or stopping a level on a relative
+objective change of 0.1 to 0.3 % over 3 steps each moved some scene's AEE by
+more than 0.005 px per dt or 2 % (brick +0.036, +0.032 and +0.006), so the
+solver keeps its steps. (``benchmarks/bench_variance.py`` times wall clock.) The
 Gaussian splat takes some 15 times a bilinear vote per event.
 
 Coarse to fine, but in the flow only: at level ``l`` the flow is constant
@@ -58,8 +67,9 @@ wrong flow, so it would not be a fair baseline. The coarse levels therefore
 do not widen the basin of the variance; the start does: by default the best
 single global flow, found by the patch solver's grid search and refinement
 (:func:`estimator.solvers.patch.estimate_patch_flow`) over ``|u_x|, |u_y| <=
-global_search_radius`` px per dt on the full-resolution loss;
-``initial="zero"`` starts from zero flow instead. (A Gaussian scale space,
+global_search_radius`` px per dt on the full-resolution loss (its grid
+searches on a subsample of the events when there are many, see
+:func:`_global_start`); ``initial="zero"`` starts from zero flow instead. (A Gaussian scale space,
 the blur growing with the level, was tried too: it widens the basin but
 moves the optimum of a textured rectangle by 0.7 px per dt at 4 px blur.)
 
@@ -91,13 +101,17 @@ import numpy as np
 from estimator.defaults import DEFAULT_VARIANCE_SIGMA
 from estimator.losses.registry import make_loss
 from estimator.losses.variance import MIN_EVENTS, BlockVarianceLoss
-from estimator.representation import as_shape, select_window
+from estimator.representation import EventArrays, as_shape, select_window
 from estimator.solvers.dense_surface_matching import DenseResult
 from estimator.solvers.patch import (
     DEFAULT_COARSE_STEP,
     DEFAULT_GRID_STEP,
     DEFAULT_SEARCH_RADIUS,
+    _best,
+    _grid,
+    _refine_bfgs,
     estimate_patch_flow,
+    loss_landscape,
 )
 from estimator.solvers.tv import pyramid_shapes, tv_norm
 from estimator.splat import DEFAULT_SPLAT, validate_splat
@@ -129,6 +143,11 @@ started the dense steps 5.5 px off.)"""
 DEFAULT_GLOBAL_GRID_STEP = DEFAULT_GRID_STEP
 """Spacing of the fine grid of that search, px per dt (the patch solver's)."""
 
+GLOBAL_SEARCH_EVENTS = 50_000
+"""The grid searches of the global start use every ``k``-th event in time order, ``k = n // GLOBAL_SEARCH_EVENTS``
+(at least 1), so some 50 000 to 100 000 of them; the grid point they choose is checked against its eight
+neighbours on all events, and the refinement uses all events."""
+
 FIRST_STEP_MOVE = 0.5
 """The first trial step moves no pixel's flow by more than this, level px per dt."""
 
@@ -138,6 +157,13 @@ STEP_GROWTH = 1.5
 MIN_TRIAL_MOVE = 1e-3
 """A level has converged when no trial step that moves some pixel's flow by at least this much
 (level px per dt) lowers the objective; backtracking halves the step until then."""
+
+STALL_REJECTIONS = 4
+"""After this many rejected trials of a level's first step, backtracking divides the step by 8
+rather than 2 (still a power of 2, so it tries a subset of the halving's steps): a level that
+starts on a kink of the bilinear loss (the catalogue's grass, gravel and zoom at their global
+start) then gives up after 6 trials rather than 10; on the catalogue and the own scenes only
+the checkerboard's flow changed (AEE 0.0584 to 0.0578 px per dt). Later steps halve."""
 
 
 INITIAL_FLOWS = ("global", "zero")
@@ -208,7 +234,59 @@ class DenseVarianceParams:
             )
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _tv_dual_row(p0, p1, ub, ubn, w, step, weight, radius_squared):
+    """One row of the dual ascent of :func:`_tv_prox_kernel`, projected on the disc of ``weight``."""
+    for x in range(w - 1):
+        q0 = p0[x] + step * (ub[x + 1] - ub[x])
+        q1 = p1[x] + step * (ubn[x] - ub[x])
+        norm_squared = q0 * q0 + q1 * q1
+        shrink = weight / math.sqrt(norm_squared)
+        shrink = shrink if norm_squared > radius_squared else 1.0
+        p0[x] = q0 * shrink
+        p1[x] = q1 * shrink
+    x = w - 1
+    q0 = p0[x] + step * (ub[x] - ub[x])
+    q1 = p1[x] + step * (ubn[x] - ub[x])
+    norm_squared = q0 * q0 + q1 * q1
+    if norm_squared > radius_squared:
+        shrink = weight / math.sqrt(norm_squared)
+        q0 *= shrink
+        q1 *= shrink
+    p0[x] = q0
+    p1[x] = q1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _tv_primal_row(p0, p1, p1u, ur, ubr, fr, w, step):
+    """One row of the primal step of :func:`_tv_prox_kernel` and its extrapolation ``u_bar``."""
+    if w == 1:
+        old = ur[0]
+        div = p1[0] - p1u[0]
+        new = (old + step * div + step * fr[0]) / (1.0 + step)
+        ur[0] = new
+        ubr[0] = new + (new - old)
+        return
+    old = ur[0]
+    div = p0[0] + p1[0] - p1u[0]
+    new = (old + step * div + step * fr[0]) / (1.0 + step)
+    ur[0] = new
+    ubr[0] = new + (new - old)
+    for x in range(1, w - 1):
+        old = ur[x]
+        div = p0[x] - p0[x - 1] + p1[x] - p1u[x]
+        new = (old + step * div + step * fr[x]) / (1.0 + step)
+        ur[x] = new
+        ubr[x] = new + (new - old)
+    x = w - 1
+    old = ur[x]
+    div = 0.0 - p0[x - 1] + p1[x] - p1u[x]
+    new = (old + step * div + step * fr[x]) / (1.0 + step)
+    ur[x] = new
+    ubr[x] = new + (new - old)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _tv_prox_kernel(f, weight, n_iterations, dual, p, u, u_bar, zero, out):
     """:func:`estimator.solvers.tv.tv_denoise` of ``f`` (H, W, 2) into ``out``, in one sweep per iteration.
 
@@ -220,13 +298,17 @@ def _tv_prox_kernel(f, weight, n_iterations, dual, p, u, u_bar, zero, out):
     row ``y`` and the primal step of row ``y - 1`` in one pass (the primal
     step of a row needs the new dual of that row and the one above, the dual
     step the old ``u_bar`` of that row and the one below), one thread.
-    ``zero`` is a zero row of length W.
+    ``zero`` is a zero row of length W. The rows are swept by
+    :func:`_tv_tv_dual_row` and :func:`_tv_tv_primal_row` on planar copies, the
+    projection on the disc without a branch (a factor of exactly 1.0 inside it).
     """
     h, w = f.shape[0], f.shape[1]
     step = 1.0 / math.sqrt(8.0)
+    fp = np.empty((2, h, w))
     for c in range(2):
         for y in range(h):
             for x in range(w):
+                fp[c, y, x] = f[y, x, c]
                 u[c, y, x] = f[y, x, c]
                 u_bar[c, y, x] = f[y, x, c]
                 for d in range(2):
@@ -246,63 +328,12 @@ def _tv_prox_kernel(f, weight, n_iterations, dual, p, u, u_bar, zero, out):
             if y < h:
                 y_next = y + 1 if y + 1 < h else h - 1
                 for c in range(2):
-                    ub = u_bar[c, y]
-                    ubn = u_bar[c, y_next]
-                    p0 = p[c, 0, y]
-                    p1 = p[c, 1, y]
-                    for x in range(w - 1):
-                        q0 = p0[x] + step * (ub[x + 1] - ub[x])
-                        q1 = p1[x] + step * (ubn[x] - ub[x])
-                        norm_squared = q0 * q0 + q1 * q1
-                        if norm_squared > radius_squared:
-                            shrink = weight / math.sqrt(norm_squared)
-                            q0 *= shrink
-                            q1 *= shrink
-                        p0[x] = q0
-                        p1[x] = q1
-                    x = w - 1
-                    q0 = p0[x] + step * (ub[x] - ub[x])
-                    q1 = p1[x] + step * (ubn[x] - ub[x])
-                    norm_squared = q0 * q0 + q1 * q1
-                    if norm_squared > radius_squared:
-                        shrink = weight / math.sqrt(norm_squared)
-                        q0 *= shrink
-                        q1 *= shrink
-                    p0[x] = q0
-                    p1[x] = q1
+                    _tv_dual_row(p[c, 0, y], p[c, 1, y], u_bar[c, y], u_bar[c, y_next], w, step, weight, radius_squared)
             if y >= 1:
                 r = y - 1
                 for c in range(2):
-                    p0 = p[c, 0, r]
-                    p1 = p[c, 1, r] if r < h - 1 else zero
-                    p1u = p[c, 1, r - 1] if r > 0 else zero
-                    ur = u[c, r]
-                    ubr = u_bar[c, r]
-                    fr = f[r, :, c]
-                    if w == 1:
-                        old = ur[0]
-                        div = p1[0] - p1u[0]
-                        new = (old + step * div + step * fr[0]) / (1.0 + step)
-                        ur[0] = new
-                        ubr[0] = new + (new - old)
-                        continue
-                    old = ur[0]
-                    div = p0[0] + p1[0] - p1u[0]
-                    new = (old + step * div + step * fr[0]) / (1.0 + step)
-                    ur[0] = new
-                    ubr[0] = new + (new - old)
-                    for x in range(1, w - 1):
-                        old = ur[x]
-                        div = p0[x] - p0[x - 1] + p1[x] - p1u[x]
-                        new = (old + step * div + step * fr[x]) / (1.0 + step)
-                        ur[x] = new
-                        ubr[x] = new + (new - old)
-                    x = w - 1
-                    old = ur[x]
-                    div = 0.0 - p0[x - 1] + p1[x] - p1u[x]
-                    new = (old + step * div + step * fr[x]) / (1.0 + step)
-                    ur[x] = new
-                    ubr[x] = new + (new - old)
+                    _tv_primal_row(p[c, 0, r], p[c, 1, r] if r < h - 1 else zero, p[c, 1, r - 1] if r > 0 else zero,
+                                u[c, r], u_bar[c, r], fp[c, r], w, step)
     for y in range(h):
         for x in range(w):
             for c in range(2):
@@ -320,6 +351,42 @@ def _block_index(shape: tuple[int, int], shapes: list[tuple[int, int]], scale: f
         rows = np.floor(rows * scale).astype(np.int64)
         cols = np.floor(cols * scale).astype(np.int64)
     return index
+
+
+def _global_start(loss, events: EventArrays, shape: tuple[int, int], window: Window,
+                  params: DenseVarianceParams) -> np.ndarray:
+    """The best single flow: the patch solver's grid searches, on a subsample of the events when there are many.
+
+    With ``n`` events, ``k = n // GLOBAL_SEARCH_EVENTS``; for ``k <= 1`` this is
+    :func:`~estimator.solvers.patch.estimate_patch_flow` on ``loss``. Otherwise its coarse and
+    fine grid searches (130 flows) run on every ``k``-th event in time order (a deterministic
+    subsample spread evenly over the window), the best fine grid point and its eight neighbours
+    (the fine grid step apart) are evaluated on all events, and the best of those is refined by
+    the patch solver's BFGS on all events, bounded to the grid cells around it, as
+    :func:`~estimator.solvers.patch.estimate_patch_flow` refines its best grid point.
+    """
+    radius, step = params.global_search_radius, params.global_grid_step
+    coarse_step = max(DEFAULT_COARSE_STEP, step)
+    n = events.t.shape[0]
+    k = n // GLOBAL_SEARCH_EVENTS
+    if k <= 1:
+        return estimate_patch_flow(loss, search_radius=radius, grid_step=step, coarse_step=coarse_step).flow
+    keep = np.argsort(events.t, kind="stable")[::k]
+    sub = EventArrays(*(np.ascontiguousarray(a[keep]) for a in events))
+    sub_loss = make_loss("variance", sub, shape, window, sigma=params.sigma, splat=params.splat)
+    rough = estimate_patch_flow(sub_loss, search_radius=radius, grid_step=step, coarse_step=coarse_step,
+                                refine=False).flow
+    grid_u = _grid(rough[0], step, step, radius)
+    grid_v = _grid(rough[1], step, step, radius)
+    landscape = loss_landscape(loss, grid_u, grid_v)
+    start, best_loss = _best(landscape, grid_u, grid_v, rough)
+    spread = float(landscape.max() - landscape.min())
+    if spread == 0.0:
+        return start
+    lower = np.maximum(start - step, -radius)
+    upper = np.minimum(start + step, radius)
+    flow, value, _ = _refine_bfgs(loss, start, lower, upper, spread)
+    return flow if value < best_loss else start
 
 
 def _proximal_gradient(
@@ -342,6 +409,7 @@ def _proximal_gradient(
     steps = 0
     converged = False
     for _ in range(params.n_steps):
+        rejections = 0
         while True:
             candidate, candidate_dual = np.empty((lh, lw, 2)), np.empty((2, 2, lh, lw))
             _tv_prox_kernel(flow - step * grad, step * weight, params.n_tv_iterations, dual, candidate_dual, primal,
@@ -354,7 +422,8 @@ def _proximal_gradient(
             evaluations += 1
             if new_value <= value + float(np.sum(grad * move)) + float(np.sum(move * move)) / (2 * step):
                 break
-            step *= 0.5
+            rejections += 1
+            step *= 0.125 if steps == 0 and rejections >= STALL_REJECTIONS else 0.5
         if converged:
             break
         _, new_grad = loss.value_and_gradient(candidate)
@@ -419,10 +488,7 @@ def dense_variance_flow(
     norm = -zero_value if zero_value < 0 else 1.0
     start_flow = np.zeros(2)
     if params.initial == "global":
-        start_flow = estimate_patch_flow(
-            loss, search_radius=params.global_search_radius, grid_step=params.global_grid_step,
-            coarse_step=max(DEFAULT_COARSE_STEP, params.global_grid_step),
-        ).flow
+        start_flow = _global_start(loss, ev, (h, w), window, params)
         info["global_flow"] = [float(c) for c in start_flow]
     coarsest = len(shapes) - 1
     flow = np.broadcast_to(start_flow, shapes[coarsest] + (2,)).copy()
