@@ -44,7 +44,7 @@ from estimator import (DEFAULT_SURFACE_VARIANT, SURFACE_VARIANTS, Window, image_
                        make_loss)
 from estimator.representation import surface_pair
 from tsmsim.experiments.cases import AccuracyCase
-from tsmsim.io import AtomicTarget, OutputError
+from tsmsim.io import write_atomically
 
 __all__ = [
     "DEFAULT_ARROW_SPACING",
@@ -377,19 +377,6 @@ def _npz_members(result: Landscapes) -> dict[str, np.ndarray]:
     return members
 
 
-def _write_atomically(path: Path, data: bytes) -> Path:
-    target = AtomicTarget(path)
-    try:
-        target.temp.write_bytes(data)
-    except OSError as err:
-        target.discard()
-        raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror or err}") from None
-    except BaseException:
-        target.discard()
-        raise
-    return target.commit()
-
-
 def write_landscape(result: Landscapes, png: str | os.PathLike, npz: str | os.PathLike) -> tuple[Path, Path]:
     """Write :func:`landscape_figure` to ``png`` and the grids (:data:`NPZ_KEYS`) to ``npz``, each atomically.
 
@@ -408,4 +395,4 @@ def write_landscape(result: Landscapes, png: str | os.PathLike, npz: str | os.Pa
     figure, archive = io.BytesIO(), io.BytesIO()
     landscape_figure(result).savefig(figure, format="png", dpi=100)
     np.savez_compressed(archive, **_npz_members(result))
-    return _write_atomically(Path(png), figure.getvalue()), _write_atomically(Path(npz), archive.getvalue())
+    return write_atomically(Path(png), figure.getvalue()), write_atomically(Path(npz), archive.getvalue())

@@ -46,7 +46,7 @@ from tsmsim import __version__
 from tsmsim.experiments.cases import DEFAULT_T0, noise_setting
 from tsmsim.experiments.comparison import Row, compare_methods, method_spec
 from tsmsim.experiments.scene_sets import SCENE_SETS, own_scene_dicts, scene_set
-from tsmsim.io import AtomicTarget, OutputError
+from tsmsim.io import write_atomically
 from tsmsim.scene import Scene, load_scene, scene_from_dict
 
 __all__ = [
@@ -310,17 +310,7 @@ def write_baseline(path: str | os.PathLike, baseline: Baseline) -> Path:
     OutputError
         The folder does not exist or the operating system refuses the file (nothing is left behind).
     """
-    text = baseline_text(baseline)
-    target = AtomicTarget(path)
-    try:
-        target.temp.write_text(text, encoding="utf-8")
-    except OSError as err:
-        target.discard()
-        raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror or err}") from None
-    except BaseException:
-        target.discard()
-        raise
-    return target.commit()
+    return write_atomically(path, baseline_text(baseline).encode("utf-8"))
 
 
 _KINDS = {str: "a string", int: "an integer", list: "a list", dict: "an object", (int, float): "a number"}

@@ -44,7 +44,7 @@ import numpy as np
 from estimator import Window
 from tsmsim.experiments.comparison import DEFAULT_METHODS, MethodSpec, Row, compare_methods, method_spec
 from tsmsim.experiments.scene_sets import SCENE_SETS, catalogue_scenes, scene_set
-from tsmsim.io import AtomicTarget, OutputError
+from tsmsim.io import write_atomically
 from tsmsim.scene import Scene, load_scene
 
 __all__ = [
@@ -465,19 +465,6 @@ def study_figure(study: Study) -> Any:
     return figure
 
 
-def _write_atomically(path: Path, data: bytes) -> Path:
-    target = AtomicTarget(path)
-    try:
-        target.temp.write_bytes(data)
-    except OSError as err:
-        target.discard()
-        raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror or err}") from None
-    except BaseException:
-        target.discard()
-        raise
-    return target.commit()
-
-
 def write_study(study: Study, csv_path: str | os.PathLike, markdown_path: str | os.PathLike,
                 png_path: str | os.PathLike) -> tuple[Path, Path, Path]:
     """Write :func:`study_csv`, :func:`study_markdown` and :func:`study_figure` (PNG), each atomically.
@@ -496,6 +483,6 @@ def write_study(study: Study, csv_path: str | os.PathLike, markdown_path: str | 
     """
     png = io.BytesIO()
     study_figure(study).savefig(png, format="png", dpi=100)
-    return (_write_atomically(Path(csv_path), study_csv(study).encode("utf-8")),
-            _write_atomically(Path(markdown_path), study_markdown(study).encode("utf-8")),
-            _write_atomically(Path(png_path), png.getvalue()))
+    return (write_atomically(Path(csv_path), study_csv(study).encode("utf-8")),
+            write_atomically(Path(markdown_path), study_markdown(study).encode("utf-8")),
+            write_atomically(Path(png_path), png.getvalue()))

@@ -55,7 +55,7 @@ import numpy as np
 
 from tsmsim.events import MAX_SENSOR_SIDE, Events
 from tsmsim.groundtruth import GroundTruth
-from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals
+from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals, write_atomically
 from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
 from tsmsim.io._formats import FORMATS, WRITABLE_SUFFIXES, format_of
 from tsmsim.io import hdf5
@@ -66,7 +66,7 @@ from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, ope
 __all__ = [
     "FORMATS", "AtomicTarget", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
     "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
-    "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_events", "write_flow",
+    "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_atomically", "write_events", "write_flow",
 ]
 
 

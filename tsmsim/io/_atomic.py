@@ -33,7 +33,7 @@ from types import FrameType
 
 from tsmsim.io._errors import OutputError, output_error
 
-__all__ = ["TEMP_SUFFIX", "AtomicTarget", "cleanup_on_signals", "remove_live_partials"]
+__all__ = ["TEMP_SUFFIX", "AtomicTarget", "cleanup_on_signals", "remove_live_partials", "write_atomically"]
 
 TEMP_SUFFIX = ".partial"
 """Ending of the temporary name, so that globs on the final suffix skip it."""
@@ -203,3 +203,28 @@ def cleanup_on_signals() -> None:
     """
     for signum in _CLEANUP_SIGNALS:
         signal.signal(signum, _exit_on_signal)
+
+
+def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through an :class:`AtomicTarget`: the file appears complete or not at all.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    OutputError
+        The folder does not exist or the operating system refuses the file (nothing is left behind).
+    """
+    target = AtomicTarget(path)
+    try:
+        target.temp.write_bytes(data)
+    except OSError as err:
+        target.discard()
+        raise OutputError(f"cannot write {os.fspath(path)}: {err.strerror or err}") from None
+    except BaseException:
+        target.discard()
+        raise
+    return target.commit()
