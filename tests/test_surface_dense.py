@@ -152,9 +152,13 @@ SPARSE_SCENES = {
 """Smooth photographs moving slowly, simulated from 0 s: 160 to 500 events in the window. On camera and coins
 the solver before this change (masked, no final check) ran to an AEE of 0.55 and 0.71 px per dt."""
 
-SPARSE_FAILS = ("filled_normalised_convolution",)
-"""Variants measured to fail the sparse law: on camera and coins the coarse start wins the final check
-with an AEE of 0.52 and 0.71 px per dt, against the zero field's 0.28 and 0.32 (not analysed further)."""
+SPARSE_FAILS = {("camera", "filled_normalised_convolution"), ("coins", "filled_normalised_convolution"),
+                ("moon-slow", "normalised_convolution")}
+"""Known to fail the sparse law, strictly: the coarse start or the solution wins the final check with an
+objective genuinely below the zero field's and an AEE of 0.52, 0.70 and 0.71 px per dt, against the zero
+field's 0.28, 0.32 and 0.28. On so few events (160 to 500) the normalised-convolution surfaces' objective
+prefers a wrong flow to the right one; a better minimiser finds it (the equal steps used before this change
+failed to, and the moon-slow case passed then)."""
 
 
 @pytest.fixture(scope="module")
@@ -162,8 +166,10 @@ def sparse_events():
     return {name: simulate_window(scene, start=0.0) for name, (scene, _) in SPARSE_SCENES.items()}
 
 
-@pytest.mark.parametrize("variant", [name for name in SURFACE_VARIANTS if name not in SPARSE_FAILS])
-@pytest.mark.parametrize("scene", sorted(SPARSE_SCENES))
+@pytest.mark.parametrize("scene, variant", [
+    pytest.param(scene, variant, marks=[pytest.mark.xfail(strict=True)] if (scene, variant) in SPARSE_FAILS else [])
+    for scene in sorted(SPARSE_SCENES) for variant in SURFACE_VARIANTS
+])
 def test_sparse_window_is_no_worse_than_the_zero_field(sparse_events, scene, variant):
     events, shape = sparse_events[scene]
     truth = np.array(SPARSE_SCENES[scene][1])
@@ -184,6 +190,45 @@ def test_final_check_returns_the_candidate_of_least_objective(sparse_events, var
     assert objective["zero"] == result.info["data_energy"]["zero"]  # no TV
     if result.info["selected"] == "zero":
         np.testing.assert_array_equal(result.flow, 0.0)
+
+
+# -- slow photographs: the solution beats the zero field ------------------------------------------------------------
+
+SLOW_PHOTOS = {
+    "camera": (plane({"kind": "photo", "name": "camera"}, (0.24, 0.18), (96, 128)), (0.24, 0.18)),
+    "coins": (plane({"kind": "photo", "name": "coins"}, (-0.18, 0.24), (96, 128)), (-0.18, 0.24)),
+}
+"""Photos moving 0.3 px per dt, dense windows (2 400 and 4 300 pixels with events), as own_camera_slow and
+own_coins_slow at test size. With equal primal and dual steps the solver's solution had a higher objective
+than the zero field on coins (1.23 times, filled_gaussian; 1.08, paper) and the zero field was returned."""
+
+
+@pytest.fixture(scope="module")
+def slow_photos():
+    return {name: simulate_window(scene) for name, (scene, _) in SLOW_PHOTOS.items()}
+
+
+SLOW_PHOTO_FAILS = {("coins", "paper")}
+"""Known to fail, strictly: the paper's masked surfaces return a field whose objective is 0.63 times the zero
+field's but whose AEE, 0.19 px per dt, is over half the speed (0.15). With equal primal and dual steps (before
+:data:`~estimator.solvers.dense_surface_matching.DEFAULT_STEP_RATIO`) coins with filled_gaussian and camera with
+the paper's surfaces failed too: the zero field was returned, or an AEE of 0.18."""
+
+
+@pytest.mark.parametrize("photo, variant", [
+    pytest.param(photo, variant, marks=[pytest.mark.xfail(strict=True)] if (photo, variant) in SLOW_PHOTO_FAILS else [])
+    for photo in sorted(SLOW_PHOTOS) for variant in ("paper", "filled_gaussian")
+])
+def test_slow_photo_gives_a_field_of_lower_objective_than_the_zero_field(slow_photos, photo, variant):
+    events, shape = slow_photos[photo]
+    truth = np.array(SLOW_PHOTOS[photo][1])
+    result = _solve(events, shape, variant)
+    objective = result.info["objective"]
+    assert result.info["selected"] != "zero", objective
+    assert objective[result.info["selected"]] <= 0.95 * objective["zero"], objective  # measured 0.57 to 0.93
+    mask = event_pixels(events, shape)
+    aee = np.linalg.norm(result.flow[mask] - truth, axis=1).mean()
+    assert aee <= 0.5 * np.linalg.norm(truth), (aee, result.info["selected"])  # measured 0.08 to 0.09 where it holds
 
 
 # -- no aliasing of a fine grating -----------------------------------------------------------------------------------

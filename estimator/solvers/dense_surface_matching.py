@@ -51,7 +51,19 @@ Chambolle-Pock form (see :mod:`estimator.solvers.tv`):
   :data:`DEFAULT_COARSE_ITERATION_FACTOR`) primal-dual steps: dual ascent on
   ``grad u_bar`` clipped to the box ``[-lambda_tv, lambda_tv]``, primal step
   ``w = u + tau_primal div p`` followed by the exact proximal map of
-  ``sum_p |rho_p(u)|``, over-relaxation by ``theta``;
+  ``sum_p |rho_p(u)|``, over-relaxation by ``theta``. The steps are not
+  equal: ``tau_primal / sigma_dual`` = :data:`DEFAULT_STEP_RATIO` (0.1 and
+  1.25), the ratio that Chambolle and Pock's bound asks for, the primal's
+  distance to go (a fraction of a pixel per level) over the dual's (of the
+  order of ``lambda_tv``). With equal steps and so few iterations, each
+  level's first iterations, before the dual had grown, sent every pixel
+  towards its own data minimum and the TV this added was never undone: on
+  photos moving 0.3 px per dt the solution's objective exceeded the zero
+  field's and the final check returned zero. The coarsest level, which starts
+  from zero flow with the whole flow to go, keeps equal steps (the same
+  product): with the small primal step a single-level solve could not travel
+  the 2.5 px per dt of a fine grating in its iterations (error 1.66 px per dt
+  across the stripes, the bound 0.3);
 * finally the objective ``E`` at full resolution, its data energy
   ``sum_p sum_x |S'_p(x + u(x)) - S_p(x)|`` not linearised, of the result is
   compared with that of the zero field and of the coarse start (the flow the
@@ -189,9 +201,38 @@ DEFAULT_PYRAMID_SIGMA = 0.5
 Measured on a grating of 8 px period moving 2.5 px per dt, with 4 levels: block means alone
 returned 17.8 px per dt."""
 
+DEFAULT_STEP_RATIO = 0.08
+"""``tau_primal / sigma_dual`` of the defaults: the distance the primal has to go over the one the dual has.
+
+Chambolle and Pock's bound on the primal-dual gap after N iterations
+(J. Math. Imaging Vis. 40, 2011, Thm. 1) is
+``(||u0 - u*||^2 / tau + ||p0 - p*||^2 / sigma) / (2 N)``; for a fixed
+``tau sigma ||grad||^2 = 1`` it is least at ``tau / sigma = ||u0 - u*|| / ||p0 - p*||``.
+Measured at convergence (4 warps of 300 iterations per level, the catalogue's
+rectangle, checkerboard, brick, rotation and objects and the own slow and fast
+camera photo, dots, lines and zooming coins, ``filled_gaussian`` and ``paper``,
+all four levels): the median of ``||u_end - u_start|| / ||p_end||`` per level
+is 0.084 (0.02 to 0.5): each level corrects the flow by a fraction of a pixel
+while the dual (started at 0) grows to the order of ``lambda_tv``. Equal steps
+(the ratio 1 used before) moved the primal 3.5 times too far per iteration and
+the dual 3.5 times too little: in the first iterations of a level, before the
+dual had grown, every pixel jumped towards its own data minimum, and the 10
+iterations of a warp did not undo the TV this added. On the photos moving
+0.3 px per dt the solution's objective was then 1.2 times the zero field's at
+every level (data energy 25 % lower, TV 5 600 instead of 0), and the final
+check returned the zero field (AEE = the speed)."""
+
+DEFAULT_TAU_PRIMAL = math.sqrt(DEFAULT_STEP_RATIO / GRADIENT_NORM_SQUARED)
+"""Primal step, 0.1: with :data:`DEFAULT_SIGMA_DUAL`, ``tau * sigma * 8 = 1``, the largest product that
+converges (``||grad||^2 <= 8``; the anisotropic TV has the same operator, only its dual set is a box),
+at the ratio :data:`DEFAULT_STEP_RATIO`."""
+
+DEFAULT_SIGMA_DUAL = 1.0 / math.sqrt(DEFAULT_STEP_RATIO * GRADIENT_NORM_SQUARED)
+"""Dual step, 1.25 (see :data:`DEFAULT_TAU_PRIMAL`)."""
+
 DEFAULT_STEP = 1.0 / math.sqrt(GRADIENT_NORM_SQUARED)
-"""Primal and dual step sizes: ``tau * sigma * 8 = 1``, the largest that converges (``||grad||^2 <= 8``;
-the anisotropic TV has the same operator, only its dual set is a box)."""
+"""Equal primal and dual steps with ``tau * sigma * 8 = 1`` (the defaults before
+:data:`DEFAULT_STEP_RATIO`; kept for comparison)."""
 
 DEFAULT_THETA = 1.0
 """Over-relaxation of the primal-dual scheme (1 is Chambolle-Pock's choice)."""
@@ -241,7 +282,13 @@ class DenseParams:
     theta : float
         Over-relaxation, in [0, 1].
     tau_primal, sigma_dual : float
-        Step sizes, positive with ``tau_primal * sigma_dual * 8 <= 1``.
+        Step sizes, positive with ``tau_primal * sigma_dual * 8 <= 1``; the
+        defaults have the ratio :data:`DEFAULT_STEP_RATIO`.
+    equal_coarsest_steps : bool
+        On the coarsest level, which starts from zero flow, use equal steps
+        ``sqrt(tau_primal * sigma_dual)`` (the same product): there the primal
+        has the whole flow to go, not a correction, and Chambolle and Pock's
+        ratio is of order 1 (see :data:`DEFAULT_STEP_RATIO`).
     variant : str
         Time-surface variant, a name of :data:`~estimator.representation.SURFACE_VARIANTS`
         (default :data:`~estimator.representation.DEFAULT_SURFACE_VARIANT`).
@@ -255,8 +302,9 @@ class DenseParams:
     pyramid_scale: float = DEFAULT_PYRAMID_SCALE
     pyramid_sigma: float = DEFAULT_PYRAMID_SIGMA
     theta: float = DEFAULT_THETA
-    tau_primal: float = DEFAULT_STEP
-    sigma_dual: float = DEFAULT_STEP
+    tau_primal: float = DEFAULT_TAU_PRIMAL
+    sigma_dual: float = DEFAULT_SIGMA_DUAL
+    equal_coarsest_steps: bool = True
     variant: str = DEFAULT_SURFACE_VARIANT
 
     def __post_init__(self) -> None:
@@ -274,6 +322,8 @@ class DenseParams:
             raise ValueError(f"pyramid_sigma must be a finite blur >= 0 px, got {self.pyramid_sigma!r}")
         if not (0.0 <= self.theta <= 1.0):
             raise ValueError(f"theta must be in [0, 1], got {self.theta!r}")
+        if not isinstance(self.equal_coarsest_steps, (bool, np.bool_)):
+            raise ValueError(f"equal_coarsest_steps must be True or False, got {self.equal_coarsest_steps!r}")
         for name in ("tau_primal", "sigma_dual"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -742,6 +792,14 @@ def _solve_level(surface, shifted, shifted_grad, extend, u, p, u_bar, terms, act
 # --------------------------------------------------------------------------- public solver
 
 
+def _level_steps(params: DenseParams, coarsest: bool) -> tuple[float, float]:
+    """``(tau_primal, sigma_dual)`` of a level: equal steps on the coarsest, which starts from zero flow."""
+    if coarsest and params.equal_coarsest_steps:
+        step = math.sqrt(params.tau_primal * params.sigma_dual)
+        return step, step
+    return float(params.tau_primal), float(params.sigma_dual)
+
+
 def coarsest_step(params: DenseParams) -> int:
     """Fine pixels per pixel of the coarsest level that ``params`` asks for: ``(1/scale)**(n_levels - 1)``.
 
@@ -882,7 +940,7 @@ def dense_surface_matching_flow(
         _solve_level(
             surfaces[level], shifteds[level], shifted_grad, extend, flow, np.zeros((lh, lw, 2, 2)), flow.copy(),
             terms, active, crossing, float(params.lambda_tv), int(params.n_warps), int(level_iterations[level]),
-            float(params.tau_primal), float(params.sigma_dual), float(params.theta), n_bands,
+            *_level_steps(params, level == len(shapes) - 1), float(params.theta), n_bands,
         )
         level_seconds.append(time.perf_counter() - level_start)
 
