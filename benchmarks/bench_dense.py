@@ -36,7 +36,7 @@ import numba
 import numpy as np
 
 from estimator import Window
-from estimator.representation import DEFAULT_SURFACE_VARIANT, available_surface_variants
+from estimator.representation import DEFAULT_DENSE_VARIANT, available_surface_variants
 from estimator.solvers.dense_surface_matching import DenseParams, dense_surface_matching_flow
 from estimator.solvers.dense_variance import dense_variance_flow
 from tsmsim.testing.analytic import checkerboard_events, pattern_events, pattern_frame, textured_rectangle
@@ -147,7 +147,7 @@ def _time_variants(events, window: Window, velocity: np.ndarray, tvl1: _Timing, 
     full = checkerboard_events(SHAPE, velocity, T0 - window.tau - window.dt, T0 + window.dt, square=SQUARE)
     threads = numba.get_num_threads()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"time-surface variants (default {DEFAULT_SURFACE_VARIANT!r}; full frame: {len(full.t)} events; "
+    print(f"time-surface variants (default {DEFAULT_DENSE_VARIANT!r}; full frame: {len(full.t)} events; "
           f"load average {load:.2f}):")
     for variant in available_surface_variants():
         params = DenseParams(variant=variant)

@@ -27,6 +27,7 @@ from estimator.estimate import FlowEstimate, estimate_flow
 from estimator.losses import LOSSES, available_losses, make_loss, register_loss
 from estimator.metrics import FlowMetrics, evaluate_flow, event_mask
 from estimator.representation import (
+    DEFAULT_DENSE_VARIANT,
     DEFAULT_SURFACE_VARIANT,
     SURFACE_VARIANTS,
     EventArrays,
@@ -42,6 +43,7 @@ from estimator.window import Window
 
 __all__ = [
     "DENSE_METHODS",
+    "DEFAULT_DENSE_VARIANT",
     "DEFAULT_DT",
     "DEFAULT_SURFACE_VARIANT",
     "DEFAULT_TAU",

@@ -45,7 +45,7 @@ from estimator.splat import (
 )
 
 __all__ = [
-    "BLUR_TRUNCATE", "DEFAULT_SURFACE_VARIANT", "POLARITIES", "SMOOTHINGS", "SURFACE_VARIANTS", "UNDEFINED_RULES",
+    "BLUR_TRUNCATE", "DEFAULT_DENSE_VARIANT", "DEFAULT_SURFACE_VARIANT", "POLARITIES", "SMOOTHINGS", "SURFACE_VARIANTS", "UNDEFINED_RULES",
     "EventArrays", "SurfaceVariant", "TimeSurfaces", "as_event_arrays", "as_flow", "as_shape",
     "available_surface_variants", "gaussian_weights", "image_of_warped_events", "select_window",
     "surface_pair", "surface_variant", "time_surfaces",
@@ -203,14 +203,26 @@ SURFACE_VARIANTS: dict[str, SurfaceVariant] = {
 """
 
 DEFAULT_SURFACE_VARIANT = "filled_gaussian"
-"""The variant every loss and solver uses unless told otherwise (a name of :data:`SURFACE_VARIANTS`).
+"""The variant of the losses and of the single-flow (patch) solver unless told otherwise.
+
+The filled and smoothed surfaces make the single-flow landscape unimodal on every
+textured scene tried, with the minimum at the truth (tests/test_surface_variants.py);
+the paper's masked sum has dozens of strict local minima on photos, because a flow
+that pushes terms out of the sum is rewarded. The dense solver's default is
+:data:`DEFAULT_DENSE_VARIANT`, chosen by the rule of docs/method.md."""
+
+DEFAULT_DENSE_VARIANT = "paper"
+"""The variant of the dense solver unless told otherwise (a name of :data:`SURFACE_VARIANTS`).
 
 Chosen by the rule of docs/method.md, written before measuring: of the variants
 within 100 ms per 346 x 260 dense window, the lowest median dense AEE over the
-catalogue and the project's own scenes, noise-free and with realistic noise
-(0.207 px per dt against 0.220 for ``"paper"``; docs/results.md). It loses to
-``"paper"`` on sharp edges over flat ground at non-integer flows, where the
-filled surfaces lock the flow to whole pixels."""
+catalogue and the project's own scenes, noise-free and with realistic noise. With
+the dense solver's unequal primal-dual steps the medians over the 46 cases are
+paper 0.157, filled_gaussian 0.176, normalised_convolution 0.291, filled 0.300,
+filled_normalised_convolution 0.314 px per dt (with the equal steps before, the
+rule picked filled_gaussian: 0.207 against 0.220). ``"filled_gaussian"`` is the
+better dense variant with realistic noise (median 0.189 against 0.209) and beats
+the variance in more cases (37 of 46 against 29); the rule scores the median."""
 
 
 def available_surface_variants() -> list[str]:

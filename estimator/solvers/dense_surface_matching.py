@@ -126,7 +126,7 @@ import numba
 import numpy as np
 
 from estimator.representation import (
-    DEFAULT_SURFACE_VARIANT,
+    DEFAULT_DENSE_VARIANT,
     SURFACE_VARIANTS,
     SurfaceVariant,
     as_shape,
@@ -291,7 +291,7 @@ class DenseParams:
         ratio is of order 1 (see :data:`DEFAULT_STEP_RATIO`).
     variant : str
         Time-surface variant, a name of :data:`~estimator.representation.SURFACE_VARIANTS`
-        (default :data:`~estimator.representation.DEFAULT_SURFACE_VARIANT`).
+        (default :data:`~estimator.representation.DEFAULT_DENSE_VARIANT`).
     """
 
     lambda_tv: float = DEFAULT_LAMBDA_TV
@@ -305,7 +305,7 @@ class DenseParams:
     tau_primal: float = DEFAULT_TAU_PRIMAL
     sigma_dual: float = DEFAULT_SIGMA_DUAL
     equal_coarsest_steps: bool = True
-    variant: str = DEFAULT_SURFACE_VARIANT
+    variant: str = DEFAULT_DENSE_VARIANT
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lambda_tv) and self.lambda_tv > 0):

@@ -18,7 +18,7 @@ DEMO_T0 = 0.05
 
 def add_commands(sub) -> None:
     """Register ``estimate``, ``evaluate`` and ``demo``."""
-    from estimator import DEFAULT_SURFACE_VARIANT, DENSE_METHODS, available_surface_variants
+    from estimator import DEFAULT_DENSE_VARIANT, DENSE_METHODS, available_surface_variants
     from tsmsim.scene.loader import DEFAULT_SCENE
 
     methods = list(DENSE_METHODS)
@@ -31,7 +31,7 @@ def add_commands(sub) -> None:
     p.add_argument("--method", choices=methods, default=methods[0],
                    help=f"{methods[0]} (the paper's, default) or variance (the contrast-maximisation baseline)")
     p.add_argument("--variant", choices=available_surface_variants(), default=None,
-                   help=f"time-surface variant of surface_matching (default {DEFAULT_SURFACE_VARIANT}; paper: the "
+                   help=f"time-surface variant of surface_matching (default {DEFAULT_DENSE_VARIANT}; paper: the "
                         "paper's masked surfaces; see docs/method.md)")
     p.add_argument("-o", "--output", required=True, help="flow file to write (.npz)")
     p.add_argument("--png", default=None, help="also write the flow as a colour image (.png; default: none)")
