@@ -14,6 +14,10 @@ Subsets: ``--set catalogue|own|catalogue_and_own`` (default
 ``catalogue_and_own``), ``--scenes NAME ...`` (names of that set),
 ``--noise none realistic realistic+baf`` (default ``none realistic``),
 ``--no-frames`` (no TV-L1 rows), ``--output FILE.md`` (also write the tables).
+
+The project's results are not made here: ``tsmsim report`` (:mod:`tsmsim.experiments.report`) runs the
+same :func:`~tsmsim.experiments.comparison.compare_methods` over every method and variant and writes
+docs/results.md, docs/comparison.md and their figures; this script prints, for quick looks at subsets.
 """
 
 from __future__ import annotations

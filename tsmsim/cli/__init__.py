@@ -5,7 +5,8 @@ One module per group of verbs:
 * :mod:`tsmsim.cli.simulation`: ``scenes``, ``simulate``, ``preview``, ``info``;
 * :mod:`tsmsim.cli.estimation`: ``estimate``, ``evaluate``, ``demo``;
 * :mod:`tsmsim.cli.regress`: ``regress record``, ``regress check``;
-* :mod:`tsmsim.cli.teaching`: ``landscape``, ``study`` (the paper's figures and table).
+* :mod:`tsmsim.cli.teaching`: ``landscape``, ``study`` (the paper's figures and table);
+* :mod:`tsmsim.cli.report`: ``report`` (the measured results, ``docs/results.md``).
 
 Every verb has ``--help``. Bad input ends in one line on stderr and exit
 status 2, never a traceback; SIGTERM and SIGINT remove the partial output
@@ -18,7 +19,7 @@ import argparse
 import os
 import sys
 
-from tsmsim.cli import estimation, regress, simulation, teaching
+from tsmsim.cli import estimation, regress, report, simulation, teaching
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     estimation.add_commands(sub)
     regress.add_commands(sub)
     teaching.add_commands(sub)
+    report.add_commands(sub)
     return parser
 
 

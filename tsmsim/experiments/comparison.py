@@ -213,7 +213,8 @@ def _scenes(cases: Iterable[str | Scene]) -> list[Scene]:
 def compare_methods(cases: Iterable[str | Scene], methods: Iterable = DEFAULT_METHODS, *,
                     noise: tuple[str | NoiseSetting, ...] = ("none", "realistic"),
                     window: Window = Window(DEFAULT_T0), seed: int = 0, frame_reference: bool = True,
-                    progress: Callable[[Row], None] | None = None) -> list[Row]:
+                    progress: Callable[[Row], None] | None = None,
+                    on_flow: Callable[[AccuracyCase, Row, np.ndarray], None] | None = None) -> list[Row]:
     """Score each method on each scene under each noise setting, and the frame TV-L1 reference.
 
     Parameters
@@ -233,6 +234,9 @@ def compare_methods(cases: Iterable[str | Scene], methods: Iterable = DEFAULT_ME
         Add the :data:`FRAME_TVL1` rows (one TV-L1 run per scene, scored in every noise setting).
     progress : callable, optional
         Called with each row as soon as it is scored.
+    on_flow : callable, optional
+        Called as ``on_flow(case, row, flow)`` with each row's case and flow ``(H, W, 2)`` px per dt
+        (the reference's too), before ``progress``; e.g. to draw the fields (:mod:`tsmsim.experiments.report`).
 
     Returns
     -------
@@ -249,8 +253,11 @@ def compare_methods(cases: Iterable[str | Scene], methods: Iterable = DEFAULT_ME
     specs = _specs(methods)
     rows = []
 
-    def add(row: Row) -> None:
+    def add(case: AccuracyCase, label: str, flow: np.ndarray, milliseconds: float) -> None:
+        row = _row(case, label, flow, milliseconds)
         rows.append(row)
+        if on_flow is not None:
+            on_flow(case, row, flow)
         if progress is not None:
             progress(row)
 
@@ -261,13 +268,13 @@ def compare_methods(cases: Iterable[str | Scene], methods: Iterable = DEFAULT_ME
                 start = time.perf_counter()
                 estimate = estimate_flow(case.events, case.events.shape, window, spec.method, dense=spec.dense,
                                          **spec.options)
-                add(_row(case, spec.label, estimate.flow, 1e3 * (time.perf_counter() - start)))
+                add(case, spec.label, estimate.flow, 1e3 * (time.perf_counter() - start))
             if frame_reference:
                 if reference is None:
                     start = time.perf_counter()
                     flow = frame_tvl1_flow(scene, window)
                     reference = flow, 1e3 * (time.perf_counter() - start)
-                add(_row(case, FRAME_TVL1, *reference))
+                add(case, FRAME_TVL1, *reference)
     return rows
 
 
