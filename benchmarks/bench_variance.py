@@ -15,7 +15,7 @@ For comparison, the solver before its kernels were rewritten (commit 88eb1c1 and
 loss evaluation with gradient per trial step, per-event flows gathered and gradients reduced
 by numpy) took, on this 2-core machine in the same session, 3.3 s (brick) and 2.4 s (grass)
 per estimate with the bilinear splat, 12.8 s on tilted_plane (1.4 M events); see
-docs/results.md for the table it came from (2,962 and 2,368 ms there).
+docs/throughput.md and the git history of docs/results.md for the table it came from (2,962 and 2,368 ms there).
 
 With one-pixel runs in the variance kernels and the fused serial TV map, one numba thread, CPU
 seconds per estimate at a load average of 5 to 6: brick 1.13 s, grass 0.84, checkerboard 1.74,

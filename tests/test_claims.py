@@ -292,7 +292,7 @@ only lowers errors; CI: 12 draws, all within):
 - edges and stripes, normal component (85): default 0.050 / 0.68 (0.82 on a ramp edge at (0.875, 0) in a
   later run), paper 0.057 / 6.2, variance 0.019 / 3.9 (bars of 4-px period).
 
-Over flat ground the default locks to whole-pixel flows (docs/results.md, "pixel locking": the jump between
+Over flat ground the default locks to whole-pixel flows (docs/findings.md, "pixel locking": the jump between
 fired pixels and the ``-tau`` fill is interpolated bilinearly), so its bound there is one pixel.
 
 The paper's masked sum has no per-patch bound on these full frames: on every class its minimum can run to
@@ -334,7 +334,7 @@ GRADIENT_RATE = {"sm_default": 0.8, "sm_paper": 0.5, "variance": 0.5}
 normal component points to the truth. Measured per edge (thorough, 166 edges: 116 step edges, 50
 segments): default 0.79 to 1 (median 1; 0.875 over a group of 3); paper and variance 0 to 1 (median 1):
 on a few edges every wrong flow's gradient points away (or is zero) for them, so two such edges in one
-example would fail their bound. The grouped rates are in docs/results.md."""
+example would fail their bound. The grouped rates are in docs/findings.md."""
 
 
 def one_edge(fragment: dict) -> bool:

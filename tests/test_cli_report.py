@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-import numba
 import pytest
 
 from tsmsim.cli import build_parser, main
@@ -27,12 +26,7 @@ motion = { kind = "affine", velocity = [200.0, -100.0] }
 SMALL = ["--noise", "none", "--methods", "surface_matching", "--landscape-scenes"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ import argparse
 import csv
 
 import cv2
-import numba
 import numpy as np
 import pytest
 
@@ -35,13 +34,7 @@ TURNING_TOML = TINY_TOML.replace('name = "tiny_rectangle"', 'name = "tiny_turnin
 LANDSCAPE_GRID = ["--radius", "2.5", "--grid-step", "0.5", "--arrow-spacing", "1"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """These frames are tiny: on a busy machine a parallel launch per render costs more than the render."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 @pytest.fixture(scope="module")

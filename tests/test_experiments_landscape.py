@@ -4,7 +4,6 @@ holds on sharp edges, every surface variant draws, and the pictures are not blan
 from __future__ import annotations
 
 import cv2
-import numba
 import numpy as np
 import pytest
 
@@ -36,13 +35,7 @@ SHARP_RECTANGLE = {
 GRID = {"radius": 3.0, "step": 0.25, "arrow_spacing": 0.5}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """These frames are tiny: on a busy machine a parallel launch per render costs more than the render."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 @pytest.fixture(scope="module")

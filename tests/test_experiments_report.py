@@ -6,7 +6,6 @@ import json
 import re
 
 import cv2
-import numba
 import numpy as np
 import pytest
 
@@ -39,13 +38,7 @@ PHOTO = tiny("tiny_photo", {"texture": {"kind": "photo", "name": "camera"}, "mot
 SCENES = ("tiny_rectangle", "tiny_photo")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """These frames are tiny: on a busy machine a parallel launch per render costs more than the render."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _build(folder):

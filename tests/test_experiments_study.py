@@ -6,7 +6,6 @@ import csv
 import io
 
 import cv2
-import numba
 import numpy as np
 import pytest
 
@@ -27,13 +26,7 @@ from tsmsim.experiments.study import (
 from tsmsim.scene import scene_from_dict
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """These frames are tiny: on a busy machine a parallel launch per render costs more than the render."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _tiny_rectangle(name: str, duration: float = 0.1) -> dict:

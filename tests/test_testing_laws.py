@@ -10,7 +10,6 @@ integrates to the displacement.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -62,13 +61,7 @@ def scenes(draw) -> dict:
     return scene
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """These frames are tiny: on a busy machine a parallel launch per render costs more than the render."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def simulate_with_samples(scene_dict: dict, sensor: SensorConfig, seed: int):
