@@ -211,18 +211,22 @@ the paper's masked sum has dozens of strict local minima on photos, because a fl
 that pushes terms out of the sum is rewarded. The dense solver's default is
 :data:`DEFAULT_DENSE_VARIANT`, chosen by the rule of docs/method.md."""
 
-DEFAULT_DENSE_VARIANT = "paper"
+DEFAULT_DENSE_VARIANT = "filled_gaussian"
 """The variant of the dense solver unless told otherwise (a name of :data:`SURFACE_VARIANTS`).
 
-Chosen by the rule of docs/method.md, written before measuring: of the variants
-within 100 ms per 346 x 260 dense window, the lowest median dense AEE over the
-catalogue and the project's own scenes, noise-free and with realistic noise. With
-the dense solver's unequal primal-dual steps the medians over the 46 cases are
-paper 0.157, filled_gaussian 0.176, normalised_convolution 0.291, filled 0.300,
-filled_normalised_convolution 0.314 px per dt (with the equal steps before, the
-rule picked filled_gaussian: 0.207 against 0.220). ``"filled_gaussian"`` is the
-better dense variant with realistic noise (median 0.189 against 0.209) and beats
-the variance in more cases (37 of 46 against 29); the rule scores the median."""
+The rule of docs/method.md (of the variants within 100 ms per 346 x 260 window,
+the lowest median dense AEE over the catalogue and the project's own scenes at
+the paper's window, noise-free and with realistic noise) gives, with the dense
+solver's unequal primal-dual steps: paper 0.157, filled_gaussian 0.176,
+normalised_convolution 0.291, filled 0.300, filled_normalised_convolution 0.314
+px per dt. ``"paper"`` is not the default all the same: it runs away outside
+the window it was scored on. In the tau x dt study (``tsmsim study``) at tau =
+25 ms it returns 15.1 px per dt on checkerboard_blurred and 1.1 to 2.5 on brick,
+where ``"filled_gaussian"`` stays at or below 0.40 in every cell; the masked
+sum rewards flows that push terms out of it, and a better minimiser finds
+them. ``"filled_gaussian"`` is also the better variant with realistic noise
+(median 0.189 against 0.209) and beats the variance in more cases (37 of 46
+against 29)."""
 
 
 def available_surface_variants() -> list[str]:

@@ -370,11 +370,11 @@ def test_estimate_takes_a_surface_variant_for_surface_matching_only(rectangle_fi
     from estimator import DEFAULT_DENSE_VARIANT
     from tsmsim.io.flow import read_flow
 
-    filled, default = tmp_path / "filled.npz", tmp_path / "default.npz"
-    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "--variant", "filled_gaussian", "-o", str(filled)]) == 0
+    paper, default = tmp_path / "paper.npz", tmp_path / "default.npz"
+    assert main(["estimate", str(rectangle_file), "--t0", "0.05", "--variant", "paper", "-o", str(paper)]) == 0
     assert main(["estimate", str(rectangle_file), "--t0", "0.05", "-o", str(default)]) == 0
-    assert read_flow(filled).info["variant"] == "filled_gaussian"
-    assert read_flow(default).info["variant"] == DEFAULT_DENSE_VARIANT != "filled_gaussian"
+    assert read_flow(paper).info["variant"] == "paper"
+    assert read_flow(default).info["variant"] == DEFAULT_DENSE_VARIANT != "paper"
     assert main(["estimate", str(rectangle_file), "--t0", "0.05", "--method", "variance", "--variant", "paper",
                  "-o", str(tmp_path / "v.npz")]) == 2
     assert "surface_matching only" in capsys.readouterr().err
