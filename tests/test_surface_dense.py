@@ -288,3 +288,33 @@ def test_region_is_the_events_box_grown_by_the_reach_and_rounded_to_the_coarsest
     # beyond the region the flow continues its border
     np.testing.assert_array_equal(result.flow[:top, left:right], np.broadcast_to(result.flow[top, left:right],
                                                                                  (top, right - left, 2)))
+
+
+# -- no runaway on a short window (why the dense default is not the paper's variant) ----------------------------------
+
+SHORT_WINDOW = Window(0.08, tau=0.025, dt=0.005)
+"""A window of the tau x dt study, outside the paper's tau = 50 ms that chose between the variants."""
+RUNAWAY_BOUND = 0.5
+"""px per dt: the catalogue scenes move 1 px per dt; measured, the default gives 0.063 and 0.069 here."""
+
+
+@pytest.fixture(scope="module")
+def short_windows():
+    from tsmsim.experiments.cases import simulate_case
+    from tsmsim.scene import load_scene
+
+    return {name: simulate_case(load_scene(name), SHORT_WINDOW) for name in ("checkerboard_blurred", "brick")}
+
+
+@pytest.mark.parametrize("scene", ["checkerboard_blurred", "brick"])
+def test_the_dense_default_does_not_run_away_on_a_short_window(short_windows, scene):
+    from estimator import DEFAULT_DENSE_VARIANT, estimate_flow
+    from estimator.metrics import average_endpoint_error
+
+    case = short_windows[scene]
+    flows = {variant: estimate_flow(case.events, case.events.shape, case.window, method="surface_matching",
+                                    variant=variant).flow for variant in (DEFAULT_DENSE_VARIANT, "paper")}
+    errors = {variant: average_endpoint_error(flow, case.truth, case.mask) for variant, flow in flows.items()}
+    assert errors[DEFAULT_DENSE_VARIANT] <= RUNAWAY_BOUND, errors
+    # the paper's masked sum, the lowest median at tau = 50 ms, runs away here (measured 15.1 and 1.13)
+    assert errors["paper"] > 2 * RUNAWAY_BOUND, errors
