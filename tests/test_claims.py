@@ -53,6 +53,7 @@ from hypothesis import strategies as st
 
 from estimator import EventArrays, Window, estimate_patch_flow, loss_landscape, make_loss
 from estimator.representation import surface_pair
+from tsmsim.experiments.landscape import strict_local_minima as strict_minima
 from tsmsim.testing import strategies as tst
 
 WINDOW = tst.DEFAULT_WINDOW
@@ -392,18 +393,6 @@ def photo(name: str) -> dict:
 
 LANDSCAPE_TEXTURES = st.one_of(st.sampled_from([photo("brick"), photo("grass")]),
                                tst.textures(("checkerboard", "noise", "photo")))
-
-
-def strict_minima(landscape: np.ndarray) -> int:
-    """Grid points lower than each of their (up to 8) neighbours."""
-    padded = np.pad(landscape, 1, constant_values=np.inf)
-    h, w = landscape.shape
-    lower = np.ones(landscape.shape, bool)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            if dy or dx:
-                lower &= landscape < padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-    return int(lower.sum())
 
 
 def minimum_error(fragment: dict, landscape: np.ndarray, grid: np.ndarray, truth: np.ndarray) -> float:
