@@ -107,11 +107,8 @@ from estimator.solvers.patch import (
     DEFAULT_COARSE_STEP,
     DEFAULT_GRID_STEP,
     DEFAULT_SEARCH_RADIUS,
-    _best,
-    _grid,
-    _refine_bfgs,
     estimate_patch_flow,
-    loss_landscape,
+    refine_patch_flow,
 )
 from estimator.solvers.tv import pyramid_shapes, tv_norm
 from estimator.splat import DEFAULT_SPLAT, validate_splat
@@ -376,17 +373,7 @@ def _global_start(loss, events: EventArrays, shape: tuple[int, int], window: Win
     sub_loss = make_loss("variance", sub, shape, window, sigma=params.sigma, splat=params.splat)
     rough = estimate_patch_flow(sub_loss, search_radius=radius, grid_step=step, coarse_step=coarse_step,
                                 refine=False).flow
-    grid_u = _grid(rough[0], step, step, radius)
-    grid_v = _grid(rough[1], step, step, radius)
-    landscape = loss_landscape(loss, grid_u, grid_v)
-    start, best_loss = _best(landscape, grid_u, grid_v, rough)
-    spread = float(landscape.max() - landscape.min())
-    if spread == 0.0:
-        return start
-    lower = np.maximum(start - step, -radius)
-    upper = np.minimum(start + step, radius)
-    flow, value, _ = _refine_bfgs(loss, start, lower, upper, spread)
-    return flow if value < best_loss else start
+    return refine_patch_flow(loss, rough, search_radius=radius, grid_step=step).flow
 
 
 def _proximal_gradient(

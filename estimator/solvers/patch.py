@@ -29,7 +29,7 @@ from estimator.representation import EventArrays, as_event_arrays
 
 __all__ = [
     "DEFAULT_COARSE_STEP", "DEFAULT_GRID_STEP", "DEFAULT_SEARCH_RADIUS", "Patch", "PatchResult",
-    "estimate_patch_flow", "loss_landscape", "patch_events",
+    "estimate_patch_flow", "loss_landscape", "patch_events", "refine_patch_flow",
 ]
 
 DEFAULT_SEARCH_RADIUS = 3.0
@@ -200,6 +200,41 @@ def estimate_patch_flow(
         coarse = _grid(0.0, radius, coarse_step, radius)
         centre = _best(loss_landscape(loss, coarse, coarse), coarse, coarse, centre)[0]
         reach = coarse_step
+    return _search_around(loss, centre, reach, step, radius, refine, optimizer)
+
+
+def refine_patch_flow(
+    loss: Loss, start: Any, *, search_radius: float = DEFAULT_SEARCH_RADIUS, grid_step: float = DEFAULT_GRID_STEP,
+    optimizer: str = "bfgs",
+) -> PatchResult:
+    """The last stage of :func:`estimate_patch_flow` from a given start: the 3 x 3 grid of ``grid_step``
+    around ``start`` (inside the search box), then the refinement of its best point.
+
+    For a start found elsewhere, e.g. by a grid search on a cheaper loss (the dense
+    variance solver searches on a subsample of the events and refines on all).
+
+    Parameters
+    ----------
+    loss : Loss
+        A loss of a single flow.
+    start : (2,) array_like
+        Flow in px per dt, inside ``[-search_radius, search_radius]^2``.
+    search_radius, grid_step, optimizer
+        As for :func:`estimate_patch_flow`.
+    """
+    radius = _positive("search_radius", search_radius)
+    step = _positive("grid_step", grid_step)
+    if optimizer not in _OPTIMIZERS:
+        raise ValueError(f"unknown optimizer {optimizer!r}; expected one of {sorted(_OPTIMIZERS)}")
+    centre = np.asarray(start, dtype=np.float64)
+    if centre.shape != (2,) or not np.all(np.abs(centre) <= radius):
+        raise ValueError(f"start must be a flow (u, v) inside the search box of {radius!r} px per dt, got {start!r}")
+    return _search_around(loss, centre, step, step, radius, True, optimizer)
+
+
+def _search_around(loss: Loss, centre: np.ndarray, reach: float, step: float, radius: float, refine: bool,
+                   optimizer: str) -> PatchResult:
+    """Grid search of ``step`` within ``reach`` of ``centre`` (inside the box), then the optional refinement."""
     grid_u = _grid(centre[0], reach, step, radius)
     grid_v = _grid(centre[1], reach, step, radius)
     landscape = loss_landscape(loss, grid_u, grid_v)
