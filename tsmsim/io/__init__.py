@@ -31,7 +31,9 @@ No lost files, clear errors:
 
 :func:`open_ground_truth` reads a file's ground truth one map at a time
 (:mod:`tsmsim.io.ground_truth_file`), :func:`read_ground_truth` all at once.
-Estimated flows have their own files, :mod:`tsmsim.io.flow`.
+Estimated flows have their own files: one window in :mod:`tsmsim.io.flow`
+(``.npz``, or a DSEC flow PNG), many windows of a recording in
+:mod:`tsmsim.io.flow_sequence` (HDF5).
 
 Examples
 --------
@@ -60,13 +62,16 @@ from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
 from tsmsim.io._formats import FORMATS, WRITABLE_SUFFIXES, format_of
 from tsmsim.io import hdf5
 from tsmsim.io._output import check_output
-from tsmsim.io.flow import FlowFile, read_flow, write_flow
+from tsmsim.io.flow import FlowFile, read_dsec_png, read_flow, write_dsec_png, write_flow
+from tsmsim.io.flow_sequence import FlowSequence, FlowSequenceWriter, read_flow_sequence, write_flow_sequence
 from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, open_ground_truth
 
 __all__ = [
-    "FORMATS", "AtomicTarget", "EventFileWriter", "EventSummary", "FlowFile", "GroundTruthFile", "GroundTruthSummary", "OutputError",
-    "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output", "cleanup_on_signals", "describe_events", "open_ground_truth", "read_events",
-    "read_flow", "read_ground_truth", "read_metadata", "read_scene_toml", "write_atomically", "write_events", "write_flow",
+    "FORMATS", "AtomicTarget", "EventFileWriter", "EventSummary", "FlowFile", "FlowSequence", "FlowSequenceWriter",
+    "GroundTruthFile", "GroundTruthSummary", "OutputError", "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output",
+    "cleanup_on_signals", "describe_events", "open_ground_truth", "read_dsec_png", "read_events", "read_flow",
+    "read_flow_sequence", "read_ground_truth", "read_metadata", "read_scene_toml", "write_atomically", "write_dsec_png",
+    "write_events", "write_flow", "write_flow_sequence",
 ]
 
 

@@ -16,6 +16,10 @@ back exactly: every array bit for bit, ``info`` as JSON gives it back (tuples
 become lists, numpy scalars Python numbers). Files of the first ``tsmsim
 estimate``, which stored ``flow`` as float32 and no ``format_version``, are
 read too.
+
+:func:`write_dsec_png` and :func:`read_dsec_png` store one flow as a 16-bit
+PNG in the convention of the DSEC benchmark's flow maps (see
+:data:`DSEC_FLOW_SCALE`).
 """
 
 from __future__ import annotations
@@ -31,10 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from tsmsim.io._atomic import AtomicTarget
+from tsmsim.io._atomic import AtomicTarget, write_atomically
 from tsmsim.io._errors import output_error, require_content
 
-__all__ = ["FLOW_FORMAT", "FLOW_FORMAT_VERSION", "FLOW_SUFFIXES", "FlowFile", "read_flow", "write_flow"]
+__all__ = [
+    "DSEC_FLOW_OFFSET", "DSEC_FLOW_SCALE", "FLOW_FORMAT", "FLOW_FORMAT_VERSION", "FLOW_SUFFIXES", "FlowFile",
+    "read_dsec_png", "read_flow", "write_dsec_png", "write_flow",
+]
 
 FLOW_FORMAT = "tsmsim-flow"
 """Value of the key ``format`` that marks a tsmsim flow file."""
@@ -263,3 +270,127 @@ def read_flow(path: str | os.PathLike) -> FlowFile:
         return FlowFile(flow, data_mask, t0, tau, dt, method, info)
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+DSEC_FLOW_SCALE = 128
+"""Codes per pixel of flow in a DSEC flow PNG: the code is ``round(flow * 128 + 2**15)``, so 1/128 px steps.
+
+DSEC's flow maps are 16-bit, 3-channel PNGs; read as RGB (the DSEC devkit reads
+them with imageio), R holds the x flow, G the y flow, B the validity (1 valid,
+0 not), and the flow of a valid pixel is ``(code - 2**15) / 128`` px. The
+representable flow is ``-256 .. 256 - 1/128`` px.
+"""
+
+DSEC_FLOW_OFFSET = 2**15
+"""The code of zero flow in a DSEC flow PNG."""
+
+_DSEC_MIN, _DSEC_MAX = -DSEC_FLOW_OFFSET / DSEC_FLOW_SCALE, (2**16 - 1 - DSEC_FLOW_OFFSET) / DSEC_FLOW_SCALE
+
+
+def write_dsec_png(path: str | os.PathLike, flow: Any, valid: Any) -> Path:
+    """Write a flow as a 16-bit PNG in DSEC's convention (:data:`DSEC_FLOW_SCALE`), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The PNG to write; its suffix must be ``.png``.
+    flow : (H, W, 2) array_like of float
+        Flow in px (over the interval the caller chose; ``tsmsim estimate``
+        writes px per dt), ``[..., 0]`` along x. Every finite value must lie
+        in ``-256 .. 256 - 1/128`` px; values are rounded to the nearest
+        1/128 px. A non-finite value is allowed at an invalid pixel only,
+        and written as 0 px.
+    valid : (H, W) array_like of bool
+        The validity channel: True where the flow is valid.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    ValueError
+        Another suffix, a shape other than the above, a finite flow outside
+        the representable range or a non-finite flow at a valid pixel (the
+        message gives the value and its pixel ``(x, y)``). Out-of-range values
+        are refused rather than clipped: a clipped flow would be scored as if
+        the estimator had produced it.
+    OutputError
+        The folder does not exist or the operating system refuses the file.
+    """
+    import cv2
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"cannot write {path}: a DSEC flow map is a .png, got {path.suffix!r}")
+    flow = np.asarray(flow, dtype=np.float64)
+    valid = np.asarray(valid)
+    if flow.ndim != 3 or flow.shape[2] != 2:
+        raise ValueError(f"cannot write {path}: flow must be (H, W, 2) px, got shape {flow.shape}")
+    if valid.dtype != bool or valid.shape != flow.shape[:2]:
+        raise ValueError(f"cannot write {path}: valid must be a bool array of shape {flow.shape[:2]} (H, W), "
+                         f"got {valid.dtype} of shape {valid.shape}")
+    finite = np.isfinite(flow)
+    bad = finite & ((flow < _DSEC_MIN) | (flow > _DSEC_MAX))
+    if bad.any():
+        y, x, c = (int(i[0]) for i in np.nonzero(bad))
+        raise ValueError(f"cannot write {path}: flow {'xy'[c]} = {float(flow[y, x, c])!r} px at pixel (x={x}, y={y}) "
+                         f"is outside the {_DSEC_MIN:g} .. {_DSEC_MAX:g} px a DSEC flow PNG holds")
+    lost = valid[..., None] & ~finite
+    if lost.any():
+        y, x, c = (int(i[0]) for i in np.nonzero(lost))
+        raise ValueError(f"cannot write {path}: flow {'xy'[c]} = {float(flow[y, x, c])!r} at valid pixel "
+                         f"(x={x}, y={y}); a valid pixel needs a finite flow")
+    codes = np.rint(np.where(finite, flow, 0.0) * DSEC_FLOW_SCALE + DSEC_FLOW_OFFSET).astype(np.uint16)
+    # OpenCV writes its channels as B, G, R: give it (valid, y, x) so that an RGB reader sees (x, y, valid).
+    bgr = np.dstack([valid.astype(np.uint16), codes[..., 1], codes[..., 0]])
+    ok, data = cv2.imencode(".png", bgr)
+    if not ok:
+        raise ValueError(f"cannot encode a flow of shape {flow.shape} as PNG for {path}")
+    return write_atomically(path, data.tobytes())
+
+
+def read_dsec_png(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a flow PNG in DSEC's convention (:data:`DSEC_FLOW_SCALE`).
+
+    Parameters
+    ----------
+    path : path-like
+        A 16-bit, 3-channel PNG (a DSEC ground-truth flow map, or one
+        :func:`write_dsec_png` wrote).
+
+    Returns
+    -------
+    flow : (H, W, 2) float64
+        ``(code - 2**15) / 128`` px at every pixel, ``[..., 0]`` along x
+        (at invalid pixels whatever the file holds; DSEC's devkit sets those to 0).
+    valid : (H, W) bool
+        The validity channel.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        Not a PNG, not 16-bit with 3 channels, or a validity channel with
+        values other than 0 and 1 (the message gives the value and its pixel).
+    """
+    import cv2
+
+    path = Path(path)
+    require_content(path, "a PNG signature")
+    image = cv2.imdecode(np.frombuffer(path.read_bytes(), dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"{path} is not a readable PNG image")
+    if image.dtype != np.uint16 or image.ndim != 3 or image.shape[2] != 3:
+        channels = image.shape[2] if image.ndim == 3 else 1
+        raise ValueError(f"{path} is not a DSEC flow map: expected a 16-bit PNG with 3 channels, "
+                         f"got {image.dtype.itemsize * 8}-bit with {channels}")
+    codes = image[..., ::-1]  # OpenCV gives B, G, R: back to (x, y, valid)
+    marks = codes[..., 2]
+    if not np.all(marks <= 1):
+        y, x = (int(i[0]) for i in np.nonzero(marks > 1))
+        raise ValueError(f"{path}: the validity channel must be 0 or 1, got {int(marks[y, x])} at pixel (x={x}, y={y})")
+    flow = (codes[..., :2].astype(np.float64) - DSEC_FLOW_OFFSET) / DSEC_FLOW_SCALE
+    return flow, marks == 1
