@@ -70,7 +70,7 @@ def test_it_writes_its_files_quotes_its_command_and_refuses_to_overwrite(tmp_pat
         (out / name).unlink()  # one left-over figure is enough to refuse
     assert main(args) == 2 and "flow_tiny_rectangle.png exists" in capsys.readouterr().err
 
-    assert main([*args, "--force"]) == 0
+    assert main([*args, "--force", "--workers", "2"]) == 0  # where it runs is not part of the quoted command
     assert (out / "findings.md").read_text(encoding="utf-8") == "hand-written\n"
     assert "--flow-scenes tiny_rectangle --force`" in (out / "results.md").read_text(encoding="utf-8")
 

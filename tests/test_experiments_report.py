@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 
@@ -41,16 +42,17 @@ SCENES = ("tiny_rectangle", "tiny_photo")
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
-def _build(folder):
+def _build(folder, workers=1):
     return build_report(folder, scenes=[RECTANGLE, PHOTO], noise=("none",), methods=METHODS,
-                        landscape_scenes=[RECTANGLE], flow_scenes=SCENES, radius=1.0, step=0.5, command="pytest")
+                        landscape_scenes=[RECTANGLE], flow_scenes=SCENES, radius=1.0, step=0.5, command="pytest",
+                        workers=workers)
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """The same small report built twice, in two folders."""
+    """The same small report built twice, in two folders: in this process, and on 2 worker processes."""
     first, second = tmp_path_factory.mktemp("first"), tmp_path_factory.mktemp("second")
-    return (first, _build(first)), (second, _build(second))
+    return (first, _build(first)), (second, _build(second, workers=2))
 
 
 def _table_rows(markdown: str, heading: str) -> list[list[str]]:
@@ -121,7 +123,8 @@ def test_the_statements_follow_from_the_rows(built):
 
 
 def test_two_runs_differ_only_in_their_times(built):
-    """results.md is the same bytes above the times section; comparison.md up to its last column (ms)."""
+    """results.md is the same bytes above the times section; comparison.md up to its last column (ms); the
+    figures the same bytes: serial and on 2 workers alike."""
     (first, _), (second, _) = built
 
     def read(folder, name):
@@ -158,6 +161,13 @@ def test_a_flow_montage_keeps_grey_for_no_data_and_white_between_panels():
     panel = image[18:28]
     assert (panel[:, 200] == 128).all() and not (panel[:, 10] == 128).all()  # grey where no data, coloured with
     assert (panel[:, 300:306] == 255).all() and (panel[:, 306:606] == 255).all()  # the gap, the empty panel
+
+
+def test_a_scene_without_source_text_is_refused_before_any_work_with_workers(tmp_path):
+    scene = dataclasses.replace(RECTANGLE, source=None)
+    with pytest.raises(ValueError, match="'tiny_rectangle' has no source text .* expected workers=1"):
+        build_report(tmp_path, scenes=[scene], methods=METHODS, landscape_scenes=[], workers=2)
+    assert not any(tmp_path.iterdir())
 
 
 def test_a_flow_scene_outside_the_run_is_refused_before_any_work(tmp_path):

@@ -8,10 +8,15 @@ import time
 from pathlib import Path
 
 from tsmsim.cli._common import add_force_option, add_window_options, positive, window_of
+from tsmsim.cli.batch import add_executor_options
 
 __all__ = ["add_commands"]
 
 _COMMAND = ("tsmsim", "report")
+
+_EXECUTOR_OPTIONS = ("workers", "scheduler")
+"""Options that choose where the report runs, not what it computes: left out of the command it quotes,
+so that ``results.md`` is the same whatever they are."""
 
 
 def add_commands(sub) -> None:
@@ -55,6 +60,7 @@ def add_commands(sub) -> None:
     add_window_options(p, DEFAULT_T0)
     p.add_argument("--seed", type=int, default=0, help="random seed of every simulation (default 0)")
     add_force_option(p)
+    add_executor_options(p, default_all_cpus=False)
     p.set_defaults(func=lambda args: _cmd_report(args, p))
 
 
@@ -65,7 +71,7 @@ def _command_line(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
         if not action.option_strings or isinstance(action, argparse._HelpAction):
             continue
         value = getattr(args, action.dest)
-        if value == action.default and action.dest != "output":
+        if (value == action.default and action.dest != "output") or action.dest in _EXECUTOR_OPTIONS:
             continue
         flag = action.option_strings[-1] if action.dest != "output" else "-o"
         if isinstance(action, argparse._StoreTrueAction):
@@ -102,7 +108,8 @@ def _cmd_report(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
         report = build_report(folder, scene_set=args.set, scenes=scenes if args.scenes else None,
                               noise=args.noise, methods=methods, landscape_scenes=landscapes, flow_scenes=flows,
                               window=window, seed=args.seed, radius=args.radius, step=args.grid_step,
-                              command=_command_line(args, parser), progress=progress)
+                              command=_command_line(args, parser), progress=progress, workers=args.workers,
+                              scheduler=args.scheduler)
     print(f"{len(report.rows)} rows ({len(report.scenes)} scenes x {len(report.noise)} noise settings x "
           f"{len(report.methods)} methods and frame TV-L1), {len(report.landscapes)} landscapes, "
           f"{len(report.flow_figures)} flow figures in {time.perf_counter() - start:.0f} s")

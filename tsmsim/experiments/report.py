@@ -49,6 +49,7 @@ import numpy as np
 from estimator import (DEFAULT_DENSE_VARIANT, DEFAULT_SURFACE_VARIANT, SURFACE_VARIANTS, Window, loss_landscape,
                        make_loss)
 from estimator.splat import DEFAULT_SPLAT
+from tsmsim.executor import default_workers, run_tasks
 from tsmsim.experiments.cases import DEFAULT_T0, AccuracyCase, noise_setting, simulate_case
 from tsmsim.experiments.comparison import (
     ALL_NOISE,
@@ -70,7 +71,7 @@ from tsmsim.experiments.landscape import (
 )
 from tsmsim.experiments.scene_sets import CATALOGUE_ORDER, scene_set as named_scene_set
 from tsmsim.io import write_atomically
-from tsmsim.scene import Scene, load_scene
+from tsmsim.scene import Scene, load_scene, scene_from_stored, texture_manifest
 
 __all__ = [
     "IMAGES",
@@ -343,29 +344,6 @@ def flow_montage(panels: Sequence[Sequence[tuple[str, np.ndarray | None]]], mask
     return image
 
 
-def _landscape(scene: Scene, window: Window, seed: int, radius: float, step: float,
-               folder: Path) -> LandscapeSummary:
-    """Both landscapes of ``scene`` written to ``folder/images``, and the paper's masked grid's minima."""
-    start = time.perf_counter()
-    case = simulate_case(scene, window, seed=seed)
-    result = compute_landscapes(case, variant=DEFAULT_SURFACE_VARIANT, radius=radius, step=step)
-    grids = {"variance": result.grids["variance"],
-             f"surface_matching:{DEFAULT_SURFACE_VARIANT}": result.grids["surface_matching"]}
-    if DEFAULT_SURFACE_VARIANT != "paper":
-        paper = make_loss("surface_matching", case.events, case.events.shape, window, variant="paper")
-        grids["surface_matching:paper"] = loss_landscape(paper, result.u, result.v)
-    png, npz = report_paths(folder, [scene.name])[len(REPORT_FILES):]
-    write_landscape(result, png, npz)
-    argmin = {}
-    for label, grid in grids.items():
-        j, i = np.unravel_index(np.argmin(grid), grid.shape)
-        argmin[label] = (float(result.u[i]), float(result.v[j]))
-    return LandscapeSummary(scene.name, (float(result.truth[0]), float(result.truth[1])),
-                            {label: strict_local_minima(grid) for label, grid in grids.items()}, argmin,
-                            png.relative_to(folder).as_posix(), npz.relative_to(folder).as_posix(),
-                            time.perf_counter() - start)
-
-
 class _FlowKeeper:
     """Keeps the flows of the montages' scenes and labels as :func:`compare_methods` scores them."""
 
@@ -380,6 +358,11 @@ class _FlowKeeper:
             self.truths[key] = (case.truth.astype(np.float32), case.mask)
             self.flows.setdefault(key, {})[row.label] = (flow.astype(np.float32), row.aee)
 
+    def update(self, other: _FlowKeeper) -> None:
+        """Add the flows and truths ``other`` kept (of other scenes)."""
+        self.flows.update(other.flows)
+        self.truths.update(other.truths)
+
     def montage(self, scene: str, noise: Sequence[str]) -> np.ndarray:
         panels, masks, largest = [], [], 0.0
         for setting in noise:
@@ -393,12 +376,111 @@ class _FlowKeeper:
         return flow_montage(panels, masks, max_magnitude=largest if largest > 0 else 1.0)
 
 
+def _portable(scene: Scene) -> tuple[str, list[dict], str, str]:
+    """What a worker rebuilds ``scene`` from: its source text, file textures, name and description."""
+    if scene.source is None:
+        raise ValueError(f"scene {scene.name!r} has no source text (it was built in Python, not from TOML or a "
+                         "dict), so it cannot be sent to a worker; expected workers=1 and no scheduler for it")
+    return scene.source, texture_manifest(scene), scene.name, scene.description
+
+
+def _rebuilt(state: tuple[str, list[dict], str, str]) -> Scene:
+    text, textures, name, description = state
+    scene = scene_from_stored(text, source=f"scene {name!r}", textures=textures)
+    return dataclasses.replace(scene, name=name, description=description)
+
+
+class _SceneTask:
+    """A task of the report about one scene; it pickles the scene as :func:`_portable` (scenes hold closures,
+    which pickle refuses), so that a worker process computes on the very same scene."""
+
+    scene: Scene
+    numba_threads: int | None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "scene": _portable(self.scene)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, scene=_rebuilt(state["scene"]))
+
+    def set_numba_threads(self) -> None:
+        """Run numba on :attr:`numba_threads` in this worker (None: leave it as it is)."""
+        if self.numba_threads is not None:
+            import numba
+
+            numba.set_num_threads(max(1, min(self.numba_threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+@dataclass(frozen=True, eq=False)
+class _LandscapeTask(_SceneTask):
+    """Both landscapes of a scene and the paper's masked grid: ``(Landscapes, grids by label, seconds)``."""
+
+    scene: Scene
+    window: Window
+    seed: int
+    radius: float
+    step: float
+    numba_threads: int | None
+
+    def run(self) -> tuple[Any, dict[str, np.ndarray], float]:
+        self.set_numba_threads()
+        start = time.perf_counter()
+        case = simulate_case(self.scene, self.window, seed=self.seed)
+        result = compute_landscapes(case, variant=DEFAULT_SURFACE_VARIANT, radius=self.radius, step=self.step)
+        grids = {"variance": result.grids["variance"],
+                 f"surface_matching:{DEFAULT_SURFACE_VARIANT}": result.grids["surface_matching"]}
+        if DEFAULT_SURFACE_VARIANT != "paper":
+            paper = make_loss("surface_matching", case.events, case.events.shape, self.window, variant="paper")
+            grids["surface_matching:paper"] = loss_landscape(paper, result.u, result.v)
+        return result, grids, time.perf_counter() - start
+
+
+@dataclass(frozen=True, eq=False)
+class _RowsTask(_SceneTask):
+    """Every method's rows of a scene under every noise setting, and the flows of the montages' labels."""
+
+    scene: Scene
+    methods: tuple[MethodSpec, ...]
+    noise: tuple[str, ...]
+    window: Window
+    seed: int
+    drawn: tuple[str, ...]
+    labels: tuple[str, ...]
+    numba_threads: int | None
+
+    def run(self) -> tuple[list[Row], _FlowKeeper]:
+        self.set_numba_threads()
+        keeper = _FlowKeeper(self.drawn, self.labels)
+        rows = compare_methods([self.scene], self.methods, noise=self.noise, window=self.window, seed=self.seed,
+                               on_flow=keeper)
+        return rows, keeper
+
+
+def _run_task(task: _LandscapeTask | _RowsTask) -> Any:
+    return task.run()
+
+
+def _landscape_summary(scene: str, result: Any, grids: dict[str, np.ndarray], seconds: float,
+                       folder: Path) -> LandscapeSummary:
+    """Write the landscapes of ``scene`` to ``folder/images``; what the report keeps of them."""
+    png, npz = report_paths(folder, [scene])[len(REPORT_FILES):]
+    write_landscape(result, png, npz)
+    argmin = {}
+    for label, grid in grids.items():
+        j, i = np.unravel_index(np.argmin(grid), grid.shape)
+        argmin[label] = (float(result.u[i]), float(result.v[j]))
+    return LandscapeSummary(scene, (float(result.truth[0]), float(result.truth[1])),
+                            {label: strict_local_minima(grid) for label, grid in grids.items()}, argmin,
+                            png.relative_to(folder).as_posix(), npz.relative_to(folder).as_posix(), seconds)
+
+
 def build_report(output_dir: str | os.PathLike, *, scene_set: str = REPORT_SCENE_SET,
                  scenes: Iterable[str | Scene] | None = None, noise: Iterable[str] = REPORT_NOISE,
                  methods: Iterable = REPORT_METHODS, landscape_scenes: Iterable[str | Scene] = REPORT_LANDSCAPE_SCENES,
                  flow_scenes: Iterable[str] | None = None, window: Window = Window(DEFAULT_T0), seed: int = 0,
                  radius: float = DEFAULT_RADIUS, step: float = DEFAULT_GRID_STEP, command: str | None = None,
-                 progress: Callable[[int, int, str], None] | None = None) -> Report:
+                 progress: Callable[[int, int, str], None] | None = None, workers: int | None = 1,
+                 scheduler: str | None = None) -> Report:
     """Run the comparison and the landscapes, and write the report into ``output_dir`` (replacing its files).
 
     Parameters
@@ -427,7 +509,16 @@ def build_report(output_dir: str | os.PathLike, *, scene_set: str = REPORT_SCENE
     command : str, optional
         The command to quote as the way to remake the report.
     progress : callable, optional
-        Called as ``progress(done, total, what)`` after each estimate and landscape.
+        Called as ``progress(done, total, what)`` after each estimate and landscape (with several
+        workers, a scene's estimates together when the scene is done).
+    workers : int or None
+        Local worker processes (None: one per CPU); 1 (the default) runs in this process. The
+        independent tasks, each landscape scene and each scene's methods under every noise
+        setting, run on :func:`tsmsim.executor.run_tasks`; with ``N > 1`` each worker runs numba
+        on ``CPUs // N`` threads. Every table, figure and statement is the same whatever
+        ``workers`` and ``scheduler`` are; only the wall times differ.
+    scheduler : str or None
+        Address of a Dask distributed scheduler to run the tasks on instead.
 
     Returns
     -------
@@ -436,9 +527,9 @@ def build_report(output_dir: str | os.PathLike, *, scene_set: str = REPORT_SCENE
     Raises
     ------
     ValueError
-        An unknown scene, noise setting or method, a flow scene not in the run, a landscape scene that
-        does not translate as one flow; raised before the comparison runs, except the last (the landscapes
-        run first).
+        An unknown scene, noise setting or method, a flow scene not in the run, a scene built in Python
+        (without source text) with several workers or a scheduler, a landscape scene that does not
+        translate as one flow; raised before any work, except the last (the landscapes run first).
     """
     start = time.perf_counter()
     folder = Path(output_dir)
@@ -452,6 +543,12 @@ def build_report(output_dir: str | os.PathLike, *, scene_set: str = REPORT_SCENE
     if missing:
         raise ValueError(f"flow scenes {', '.join(missing)} are not among the report's scenes ({', '.join(names)})")
     translating = [s if isinstance(s, Scene) else load_scene(s) for s in landscape_scenes]
+    threads = None
+    if scheduler is not None or workers != 1:
+        for scene in [*translating, *run]:
+            _portable(scene)  # refuse a scene that cannot reach a worker before any work
+        if scheduler is None:
+            threads = max(1, default_workers() // (default_workers() if workers is None else workers))
     total = len(run) * len(noise) * (len(specs) + 1) + len(translating)
     done = 0
 
@@ -462,13 +559,24 @@ def build_report(output_dir: str | os.PathLike, *, scene_set: str = REPORT_SCENE
             progress(done, total, what)
 
     (folder / IMAGES).mkdir(parents=True, exist_ok=True)
-    landscapes = []
-    for scene in translating:
-        landscapes.append(_landscape(scene, window, seed, radius, step, folder))
-        advance(f"landscape {scene.name}")
-    keeper = _FlowKeeper(drawn, _role_labels(roles))
-    rows = compare_methods(run, specs, noise=noise, window=window, seed=seed, on_flow=keeper,
-                           progress=lambda row: advance(f"{row.scene} {row.noise} {row.label}"))
+    labels = tuple(_role_labels(roles))
+    tasks = [*(_LandscapeTask(scene, window, seed, radius, step, threads) for scene in translating),
+             *(_RowsTask(scene, specs, noise, window, seed, tuple(drawn), labels, threads) for scene in run)]
+    summaries: dict[int, LandscapeSummary] = {}
+    scene_rows: dict[int, list[Row]] = {}
+    keeper = _FlowKeeper(drawn, labels)
+    # As they finish, for the progress; the report is put together in the tasks' order.
+    for index, result in run_tasks(_run_task, tasks, workers=workers, scheduler=scheduler, ordered=False):
+        if isinstance(tasks[index], _LandscapeTask):
+            summaries[index] = _landscape_summary(tasks[index].scene.name, *result, folder)
+            advance(f"landscape {tasks[index].scene.name}")
+        else:
+            scene_rows[index], kept = result
+            keeper.update(kept)
+            for row in scene_rows[index]:
+                advance(f"{row.scene} {row.noise} {row.label}")
+    landscapes = [summaries[i] for i in sorted(summaries)]
+    rows = [row for i in sorted(scene_rows) for row in scene_rows[i]]
     from tsmsim.vis import save_png
 
     flow_paths = report_paths(folder, flow_scenes=drawn)[len(REPORT_FILES):]

@@ -189,8 +189,10 @@ class Sink:
         first, end = self._written, self._written + n
         events = self._file["events"]
         for name, values in columns.items():
-            events[name].resize((end,))
-            events[name][first:end] = values
+            dataset = events[name]
+            dataset.resize((end,))
+            dataset[first:end] = values
+            _place_chunks(dataset)
         self._extend_ms_to_idx(t_us, first)
         self._written = end
         self._buffered = 0
@@ -207,6 +209,7 @@ class Sink:
         dataset = self._file["ms_to_idx"]
         dataset.resize((last_ms + 1,))
         dataset[self._next_ms:] = indices
+        _place_chunks(dataset)
         self._next_ms = last_ms + 1
 
     def write_ground_truth(self, ground_truth: GroundTruth) -> None:
@@ -224,6 +227,7 @@ class Sink:
             dataset.resize((start + values.shape[0],) + values.shape[1:])
             if values.shape[0]:
                 dataset[start:] = values
+                _place_chunks(dataset)
 
     def finish(self) -> None:
         """Write the buffered events and ``t_offset``, and close the file."""
@@ -235,6 +239,14 @@ class Sink:
     def abort(self) -> None:
         """Close the file without completing it (the caller deletes it)."""
         self._file.close()
+
+
+def _place_chunks(dataset: h5py.Dataset) -> None:
+    """Write the dataset's cached chunks now, so that where they land in the file depends on the
+    order of the writes alone. Left to the chunk cache, they are written when the last h5py object of
+    the dataset is freed, which a profiler holding a frame (Dask's does) can delay: the same content
+    would then give other bytes."""
+    dataset.flush()
 
 
 def _open(path: Path) -> h5py.File:
