@@ -350,10 +350,10 @@ def test_text_with_out_of_range_values_is_rejected(tmp_path, line, what):
 
 
 def test_unknown_suffix_names_it_and_lists_known(tmp_path):
-    with pytest.raises(ValueError, match=r"'\.csv'.*\.h5, \.hdf5, \.npz, \.txt"):
-        write_events(tmp_path / "events.csv", Events.empty(width=2, height=2))
-    with pytest.raises(ValueError, match=r"'\.csv'"):
-        read_events(tmp_path / "events.csv")
+    with pytest.raises(ValueError, match=r"'\.bin'.*\.h5, \.hdf5, \.npz, \.txt, \.es, \.raw, \.dat, \.aedat4, \.csv"):
+        write_events(tmp_path / "events.bin", Events.empty(width=2, height=2))
+    with pytest.raises(ValueError, match=r"'\.bin'"):
+        read_events(tmp_path / "events.bin")
 
 
 def test_text_refuses_ground_truth_scene_and_metadata(tmp_path):

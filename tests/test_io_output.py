@@ -97,10 +97,9 @@ def test_a_folder_of_the_kernel_is_refused_even_as_root():
 
 
 def test_suffixes_are_those_tsmsim_writes(tmp_path):
-    with pytest.raises(OutputError, match=r"unknown suffix '\.csv'; expected one of \.h5, \.hdf5, \.npz, \.txt"):
-        check_output(tmp_path / "run.csv")
-    with pytest.raises(OutputError, match=r"\.es files can be read but not written"):
-        check_output(tmp_path / "run.es")
+    with pytest.raises(OutputError, match=r"unknown suffix '\.bin'; expected one of \.h5, \.hdf5, \.npz, \.txt, "
+                       r"\.es, \.raw, \.dat, \.aedat4, \.csv"):
+        check_output(tmp_path / "run.bin")
     with pytest.raises(OutputError, match=r"unknown suffix '\.h5'; expected one of \.npz") as err:
         check_output(tmp_path / "flow.h5", suffixes=FLOW_SUFFIXES)
     one_line_naming(err, tmp_path / "flow.h5")

@@ -30,7 +30,10 @@ def test_the_recordings_travel_with_their_licence():
     assert {p.name for p in REAL.iterdir()} >= {"dvs.es", "evt2.raw", "README.md"}
 
 
-def test_real_formats_are_read_only(tmp_path):
-    with pytest.raises(ValueError, match="can be read but not written"):
-        EventFileWriter(tmp_path / "out.es", width=320, height=240)
-    assert not list(tmp_path.iterdir())
+def test_real_formats_are_written_too_and_a_sensor_they_cannot_hold_is_refused(tmp_path):
+    with EventFileWriter(tmp_path / "out.es", width=320, height=240) as writer:
+        writer.append(read_events(REAL / "dvs.es").between(0, 1e-3))
+    assert read_events(tmp_path / "out.es").shape == (240, 320)
+    with pytest.raises(ValueError, match="at most 2048 px a side, got 4096x16"):
+        EventFileWriter(tmp_path / "big.raw", width=4096, height=16)
+    assert [p.name for p in tmp_path.iterdir()] == ["out.es"]

@@ -15,13 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Events", "MAX_SENSOR_SIDE"]
+__all__ = ["Events", "MAX_SENSOR_SIDE", "STRUCTURED_DTYPE"]
 
 COORD_DTYPE = np.uint16
 POLARITY_DTYPE = np.int8
 
 MAX_SENSOR_SIDE = int(np.iinfo(COORD_DTYPE).max) + 1
 """Largest sensor width or height in pixels: coordinates are stored as uint16."""
+
+STRUCTURED_DTYPE = np.dtype([("x", np.int16), ("y", np.int16), ("t", np.int64), ("p", bool)])
+"""tonic's event dtype (``tonic.io.events_struct``): t in integer microseconds, p True for ON."""
 
 
 def _check_size(name: str, value) -> int:
@@ -148,6 +151,74 @@ class Events:
         if t_us.size and not np.issubdtype(t_us.dtype, np.integer):
             raise TypeError(f"t_us must be integer microseconds, got dtype {t_us.dtype}")
         return cls(x, y, t_us.astype(np.float64) / 1e6, p, width=width, height=height)
+
+    @classmethod
+    def from_structured(cls, array: np.ndarray, *, width: int, height: int) -> "Events":
+        """Events from a structured array with fields x, y, t, p, in tonic's convention.
+
+        Parameters
+        ----------
+        array : (N,) structured ndarray
+            Fields ``x``, ``y`` (integer pixels), ``t`` (integer
+            microseconds) and ``p`` (bool, or integers 0 = OFF, 1 = ON), as
+            ``tonic.io.events_struct`` holds them; other fields are ignored.
+            Times must be sorted.
+        width, height : int, keyword-only
+            Sensor size in pixels (tonic's ``sensor_size`` is ``(width, height, 2)``).
+
+        Returns
+        -------
+        Events
+            ``t = t_us / 1e6`` s (exact below 2**53 us), ``p = 2 * p - 1`` (0/1 -> -1/+1).
+
+        Raises
+        ------
+        ValueError, TypeError
+            A missing field, a polarity other than 0/1, non-integer times, or
+            what :class:`Events` refuses (unsorted times, coordinates off the sensor).
+        """
+        names = array.dtype.names or ()
+        missing = [name for name in ("x", "y", "t", "p") if name not in names]
+        if missing:
+            raise ValueError(f"a structured event array needs fields x, y, t, p; missing {', '.join(missing)} "
+                             f"(got fields {names})")
+        p = np.asarray(array["p"])
+        bad = (p != 0) & (p != 1)
+        if p.size and bad.any():
+            raise ValueError(f"field p must be 0 (OFF) or 1 (ON) as in tonic, got {p[bad][0].item()!r} at index "
+                             f"{np.flatnonzero(bad)[0]}")
+        return cls.from_microseconds(array["x"], array["y"], array["t"], np.where(p.astype(bool), 1, -1),
+                                     width=width, height=height)
+
+    def to_structured(self) -> np.ndarray:
+        """The events as tonic's structured array: ``x``, ``y`` int16, ``t`` int64 us, ``p`` bool.
+
+        The dtype is ``tonic.io.events_struct``. ``t`` is rounded to the
+        nearest microsecond (``round(t * 1e6)``, at most 0.5 us off), ``p``
+        is True for ON (+1) and False for OFF (-1), so that
+        :meth:`from_structured` gives back the events exactly when their times
+        are whole microseconds.
+
+        Returns
+        -------
+        (N,) structured ndarray
+
+        Raises
+        ------
+        ValueError
+            A coordinate above 32767 (int16 holds no more).
+        """
+        limit = int(np.iinfo(np.int16).max)
+        for name in ("x", "y"):
+            coords = getattr(self, name)
+            if coords.size and int(coords.max()) > limit:
+                k = int(np.argmax(coords > limit))
+                raise ValueError(f"events.{name}[{k}] = {int(coords[k])} does not fit tonic's int16 "
+                                 f"coordinates (at most {limit})")
+        array = np.empty(len(self), dtype=STRUCTURED_DTYPE)
+        array["x"], array["y"], array["p"] = self.x, self.y, self.p > 0
+        array["t"] = np.rint(self.t * 1e6)
+        return array
 
     @classmethod
     def empty(cls, *, width: int, height: int) -> "Events":

@@ -6,7 +6,9 @@ One module per group of verbs:
 * :mod:`tsmsim.cli.estimation`: ``estimate``, ``evaluate``, ``demo``;
 * :mod:`tsmsim.cli.regress`: ``regress record``, ``regress check``;
 * :mod:`tsmsim.cli.teaching`: ``landscape``, ``study`` (the paper's figures and table);
-* :mod:`tsmsim.cli.report`: ``report`` (the measured results, ``docs/results.md``).
+* :mod:`tsmsim.cli.report`: ``report`` (the measured results, ``docs/results.md``);
+* :mod:`tsmsim.cli.batch`: ``batch`` (sweeps of simulations into a dataset, ``docs/batch.md``);
+* :mod:`tsmsim.cli.formats`: ``convert``, ``export-gt`` (other formats, ``docs/formats.md``).
 
 Every verb has ``--help``. Bad input ends in one line on stderr and exit
 status 2, never a traceback; SIGTERM and SIGINT remove the partial output
@@ -19,7 +21,7 @@ import argparse
 import os
 import sys
 
-from tsmsim.cli import estimation, regress, report, simulation, teaching
+from tsmsim.cli import batch, estimation, formats, regress, report, simulation, teaching
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -40,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     regress.add_commands(sub)
     teaching.add_commands(sub)
     report.add_commands(sub)
+    batch.add_commands(sub)
+    formats.add_commands(sub)
     return parser
 
 

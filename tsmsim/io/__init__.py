@@ -1,15 +1,23 @@
-"""Event files: HDF5 (DSEC layout), ``.npz`` and plain text, read and written exactly.
+"""Event files: HDF5 (DSEC layout), ``.npz``, plain text and the real sensors' formats.
 
-The format follows the file's suffix:
+The format follows the file's suffix (``format=`` picks another, see
+:data:`EVENT_FORMATS`; ``docs/formats.md`` has the table):
 
 =============  ===============================================================
 ``.h5/.hdf5``  DSEC's ``events.h5`` layout plus exact float64 times, ground
                truth, the scene's TOML and metadata (:mod:`tsmsim.io.hdf5`)
 ``.npz``       the same content as plain numpy arrays (:mod:`tsmsim.io.npz`)
 ``.txt``       events only, one ``t x y p`` line each (:mod:`tsmsim.io.text`)
+``.aedat4``,   events only, in integer microseconds, read and written
+``.raw``,      through faery (:mod:`tsmsim.io.recordings`,
+``.dat``,      :mod:`tsmsim.io.faery_writers`): AEDAT4, EVT 3.0 (or EVT 2.0
+``.es``,       with ``format="evt2"``), DAT 2, Event Stream, CSV
+``.csv``
 =============  ===============================================================
 
-Every round trip is exact, bit for bit. Files are written under a temporary
+Round trips through ``.h5``, ``.npz`` and ``.txt`` are exact, bit for bit;
+the others keep times to the microsecond, and a writer that had to round
+says how many times it changed with one :class:`LossyFormatWarning`. Files are written under a temporary
 name and renamed into place only when complete: a reader never sees a
 half-written file, and a failed write leaves whatever the path held before.
 :class:`EventFileWriter` streams events in time-ordered chunks with bounded
@@ -50,6 +58,8 @@ import dataclasses
 import json
 import math
 import os
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
@@ -59,24 +69,25 @@ from tsmsim.events import MAX_SENSOR_SIDE, Events
 from tsmsim.groundtruth import GroundTruth
 from tsmsim.io._atomic import AtomicTarget, cleanup_on_signals, write_atomically
 from tsmsim.io._errors import OutputError, TruncatedFileWarning, output_error
-from tsmsim.io._formats import FORMATS, WRITABLE_SUFFIXES, format_of
-from tsmsim.io import hdf5
+from tsmsim.io._formats import EVENT_FORMATS, FORMATS, WRITABLE_SUFFIXES, EventFormat, event_format, format_of
+from tsmsim.io.faery_writers import LossyFormatWarning
+from tsmsim.io import hdf5, recordings
 from tsmsim.io._output import check_output
 from tsmsim.io.flow import FlowFile, read_dsec_png, read_flow, write_dsec_png, write_flow
 from tsmsim.io.flow_sequence import FlowSequence, FlowSequenceWriter, read_flow_sequence, write_flow_sequence
 from tsmsim.io.ground_truth_file import GroundTruthFile, GroundTruthSummary, open_ground_truth
 
 __all__ = [
-    "FORMATS", "AtomicTarget", "EventFileWriter", "EventSummary", "FlowFile", "FlowSequence", "FlowSequenceWriter",
-    "GroundTruthFile", "GroundTruthSummary", "OutputError", "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output",
-    "cleanup_on_signals", "describe_events", "open_ground_truth", "read_dsec_png", "read_events", "read_flow",
+    "EVENT_FORMATS", "FORMATS", "AtomicTarget", "EventFileWriter", "EventFormat", "EventSummary", "FlowFile", "FlowSequence", "FlowSequenceWriter",
+    "GroundTruthFile", "GroundTruthSummary", "LossyFormatWarning", "OutputError", "TruncatedFileWarning", "WRITABLE_SUFFIXES", "check_output",
+    "cleanup_on_signals", "describe_events", "event_format", "iter_events", "open_ground_truth", "read_dsec_png", "read_events", "read_flow",
     "read_flow_sequence", "read_ground_truth", "read_metadata", "read_scene_toml", "write_atomically", "write_dsec_png",
     "write_events", "write_flow", "write_flow_sequence",
 ]
 
 
 def _events_only_error(path: Path, what: str) -> ValueError:
-    return ValueError(f"{path}: text event files hold events only, not {what}; use .h5 or .npz to store it")
+    return ValueError(f"{path}: {path.suffix} event files hold events only, not {what}; use .h5 or .npz to store it")
 
 
 def _checked_scene_toml(scene_toml: str | None) -> str | None:
@@ -115,33 +126,41 @@ def _metadata_json(metadata: dict | None) -> str | None:
 class EventFileWriter:
     """Write events chunk by chunk into one file, atomically.
 
-    The format follows the suffix of ``path`` (see :data:`FORMATS`). Data go
+    The format follows the suffix of ``path``, or ``format`` (see
+    :data:`EVENT_FORMATS`). Data go
     to a temporary file beside ``path``; :meth:`close` completes it and
     renames it to ``path``, replacing any file there in one step. Used as a
     context manager, an exception inside the ``with`` block deletes the
     temporary file and leaves ``path`` untouched. Memory stays bounded: the
     HDF5 writer keeps one buffer of :data:`tsmsim.io.hdf5.EVENT_CHUNK`
     events, the npz writer spools events to anonymous temporary files, the
-    text writer writes lines as they come.
+    text writer writes lines as they come, the faery formats encode each
+    chunk as it comes.
 
     Parameters
     ----------
     path : path-like
-        Output file, ``.h5``, ``.hdf5``, ``.npz`` or ``.txt``.
+        Output file: ``.h5``, ``.hdf5``, ``.npz``, ``.txt``, ``.aedat4``,
+        ``.raw`` (EVT 3.0), ``.dat``, ``.es`` or ``.csv``.
     width, height : int
-        Sensor size in pixels, 1 to 65536 each.
+        Sensor size in pixels, 1 to 65536 each (less for some formats:
+        EVT 2048, DAT 16384, AEDAT4 32767, Event Stream 65535).
     scene_toml : str, optional
         The scene's TOML text, stored so the file says what made it.
     metadata : dict, optional
         JSON-serialisable facts about the run (seed, thresholds, ...).
+    format : str, optional
+        A name of :data:`EVENT_FORMATS` (``"evt2"``, ...) to use instead of
+        the one the suffix picks.
 
     Raises
     ------
     ValueError
-        Unknown suffix, bad sensor size, metadata that JSON does not
-        round-trip, or a scene/metadata for a ``.txt`` file.
+        Unknown suffix or format, bad sensor size (or one too large for the
+        format), metadata that JSON does not round-trip, or a scene/metadata
+        for an events-only format.
     OutputError
-        A read-only format (``.es``, ...), ``path`` is a folder or its
+        ``path`` is a folder or its
         folder does not exist, or the operating system refuses the file
         (no permission, read-only file system, full disk), here or later in
         :meth:`append`, :meth:`write_ground_truth` or :meth:`close`: one
@@ -150,24 +169,21 @@ class EventFileWriter:
     """
 
     def __init__(self, path: str | os.PathLike, *, width: int, height: int,
-                 scene_toml: str | None = None, metadata: dict | None = None) -> None:
-        self._format = format_of(path)
-        if getattr(self._format, "READ_ONLY", False):
-            raise OutputError(f"{os.fspath(path)!r}: {Path(path).suffix} files can be read but not written; "
-                              f"write one of {', '.join(WRITABLE_SUFFIXES)}")
+                 scene_toml: str | None = None, metadata: dict | None = None, format: str | None = None) -> None:
+        self.format = event_format(path, format)
         for name, side in (("width", width), ("height", height)):
             if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not 0 < side <= MAX_SENSOR_SIDE:
                 raise ValueError(f"{name} must be an integer in 1..{MAX_SENSOR_SIDE}, got {side!r}")
         self.width, self.height = int(width), int(height)
         scene_toml = _checked_scene_toml(scene_toml)
         metadata_json = _metadata_json(metadata)
-        if self._format.EVENTS_ONLY and scene_toml is not None:
+        if self.format.events_only and scene_toml is not None:
             raise _events_only_error(Path(path), "a scene")
-        if self._format.EVENTS_ONLY and metadata:
+        if self.format.events_only and metadata:
             raise _events_only_error(Path(path), "metadata")
         self._target = AtomicTarget(path)
         try:
-            self._sink = self._format.Sink(self._target.temp, self.width, self.height, scene_toml, metadata_json)
+            self._sink = self.format.sink(self._target.temp, self.width, self.height, scene_toml, metadata_json)
         except OSError as err:
             self._target.discard()
             raise output_error(self._target.final, err) from None
@@ -260,7 +276,7 @@ class EventFileWriter:
         self._require_open()
         if not isinstance(ground_truth, GroundTruth):
             raise TypeError(f"write_ground_truth takes a GroundTruth, got {type(ground_truth).__name__}")
-        if self._format.EVENTS_ONLY:
+        if self.format.events_only:
             raise _events_only_error(self.path, "ground truth")
         for name in ("velocity", "displacement"):
             image_shape = getattr(ground_truth, name).shape[1:3]
@@ -279,6 +295,11 @@ class EventFileWriter:
 
         If completing fails, the temporary file is deleted and the error
         raised (an :class:`OutputError` when the operating system refuses).
+
+        Warns
+        -----
+        LossyFormatWarning
+            The format rounded some times (one line: how many, by how much).
         """
         self._require_open()
         try:
@@ -290,10 +311,14 @@ class EventFileWriter:
             raise
         self._open = False
         try:
-            return self._target.commit()  # deletes the temporary file when the OS refuses
+            path = self._target.commit()  # deletes the temporary file when the OS refuses
         except BaseException:
             self._target.discard()
             raise
+        loss = self._sink.loss(path) if hasattr(self._sink, "loss") else None
+        if loss:
+            warnings.warn(loss, LossyFormatWarning, stacklevel=2)
+        return path
 
     def abort(self) -> None:
         """Give up: delete the temporary file, leave :attr:`path` untouched."""
@@ -318,14 +343,14 @@ class EventFileWriter:
 
 
 def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTruth | None = None,
-                 scene_toml: str | None = None, metadata: dict | None = None) -> Path:
+                 scene_toml: str | None = None, metadata: dict | None = None, format: str | None = None) -> Path:
     """Write events (and optionally ground truth, scene and metadata) to one file, atomically.
 
     Parameters
     ----------
     path : path-like
-        Output file; the suffix picks the format (``.h5``, ``.hdf5``,
-        ``.npz``, ``.txt``). ``.txt`` holds events only.
+        Output file; the suffix picks the format (see :class:`EventFileWriter`).
+        Only ``.h5``, ``.hdf5`` and ``.npz`` hold more than events.
     events : Events
         The events, sorted by time.
     ground_truth : GroundTruth, optional
@@ -334,6 +359,8 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
         The scene's TOML text.
     metadata : dict, optional
         JSON-serialisable facts about the run.
+    format : str, optional
+        A name of :data:`EVENT_FORMATS`, instead of the one the suffix picks.
 
     Returns
     -------
@@ -351,10 +378,10 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
     """
     if not isinstance(events, Events):
         raise TypeError(f"events must be an Events, got {type(events).__name__}")
-    if ground_truth is not None and format_of(path).EVENTS_ONLY:
+    if ground_truth is not None and event_format(path, format).events_only:
         raise _events_only_error(Path(path), "ground truth")
     with EventFileWriter(path, width=events.width, height=events.height, scene_toml=scene_toml,
-                         metadata=metadata) as writer:
+                         metadata=metadata, format=format) as writer:
         writer.append(events)
         if ground_truth is not None:
             writer.write_ground_truth(ground_truth)
@@ -363,7 +390,7 @@ def write_events(path: str | os.PathLike, events: Events, ground_truth: GroundTr
 
 def read_events(path: str | os.PathLike, *, between: tuple[float, float] | None = None) -> Events:
     """Read the events of a ``.h5``/``.hdf5``, ``.npz`` or ``.txt`` file, or of a
-    real sensor's ``.es``, ``.raw`` (EVT), ``.dat`` or ``.aedat4`` recording.
+    real sensor's ``.es``, ``.raw`` (EVT), ``.dat``, ``.aedat4`` or ``.csv`` recording.
 
     HDF5 files are read in the DSEC layout: times from ``events/t_seconds``
     when present (tsmsim files), else ``(events/t + t_offset) / 1e6``; a file
@@ -410,6 +437,56 @@ def read_events(path: str | os.PathLike, *, between: tuple[float, float] | None 
         return Events(x, y, t, p, width=width, height=height)
     except (ValueError, TypeError) as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+STREAM_CHUNK = 1 << 18
+"""Events per chunk of :func:`iter_events` (about 4 MiB in memory) where the format does not chunk itself."""
+
+
+def iter_events(path: str | os.PathLike) -> tuple[int, int, Iterator[Events]]:
+    """The events of a file as time-ordered chunks, with bounded memory where the format allows.
+
+    The faery formats are decoded chunk by chunk (see
+    :func:`tsmsim.io.recordings.iter_event_arrays`); HDF5 files are read in
+    time windows of about :data:`STREAM_CHUNK` events; ``.npz`` and
+    ``.txt`` files are read whole, then cut into chunks.
+
+    Returns
+    -------
+    width, height : int
+        The sensor size.
+    chunks : iterator of Events
+        Validated chunks in time order, each after the one before.
+
+    Raises
+    ------
+    ValueError
+        As :func:`read_events`, naming the file; the faery formats also
+        when their times go backwards (streaming cannot sort them).
+    """
+    path = Path(path)
+    module = format_of(path)
+    if module is recordings:
+        width, height, arrays = recordings.iter_event_arrays(path)
+
+        def checked() -> Iterator[Events]:
+            for x, y, t, p in arrays:
+                yield Events(x, y, t, p, width=width, height=height)
+
+        return width, height, checked()
+    if module is hdf5:
+        summary = describe_events(path)
+        if not summary.n_events:
+            return summary.width, summary.height, iter(())
+        n_windows = max(1, math.ceil(summary.n_events / STREAM_CHUNK))
+        edges = np.linspace(summary.t_first, summary.t_last, n_windows + 1)
+        edges[0] = np.nextafter(summary.t_first, -np.inf)  # windows are (a, b]
+        edges[-1] = summary.t_last
+        windows = (read_events(path, between=(float(a), float(b))) for a, b in zip(edges[:-1], edges[1:]))
+        return summary.width, summary.height, windows
+    events = read_events(path)
+    return events.width, events.height, (events._take(slice(k, k + STREAM_CHUNK))
+                                         for k in range(0, len(events), STREAM_CHUNK))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,6 +24,7 @@ PNG in the convention of the DSEC benchmark's flow maps (see
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -39,8 +40,9 @@ from tsmsim.io._atomic import AtomicTarget, write_atomically
 from tsmsim.io._errors import output_error, require_content
 
 __all__ = [
-    "DSEC_FLOW_OFFSET", "DSEC_FLOW_SCALE", "FLOW_FORMAT", "FLOW_FORMAT_VERSION", "FLOW_SUFFIXES", "FlowFile",
-    "read_dsec_png", "read_flow", "write_dsec_png", "write_flow",
+    "DSEC_FLOW_OFFSET", "DSEC_FLOW_SCALE", "FLOW_FORMAT", "FLOW_FORMAT_VERSION", "FLOW_SUFFIXES", "FLO_MAGIC",
+    "FLO_UNKNOWN", "FlowFile", "MVSEC_KEYS", "read_dsec_png", "read_flo", "read_flow", "read_mvsec_npz",
+    "write_dsec_png", "write_flo", "write_flow", "write_mvsec_npz",
 ]
 
 FLOW_FORMAT = "tsmsim-flow"
@@ -394,3 +396,149 @@ def read_dsec_png(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"{path}: the validity channel must be 0 or 1, got {int(marks[y, x])} at pixel (x={x}, y={y})")
     flow = (codes[..., :2].astype(np.float64) - DSEC_FLOW_OFFSET) / DSEC_FLOW_SCALE
     return flow, marks == 1
+
+
+# --- Middlebury .flo and MVSEC-style .npz ground truth --------------------------------------------
+
+FLO_MAGIC = 202021.25
+"""The float32 that opens every Middlebury ``.flo`` file (its bytes read ``PIEH``)."""
+
+FLO_UNKNOWN = 1e10
+"""What tsmsim writes for unknown flow in ``.flo``; Middlebury reads any component above :data:`FLO_UNKNOWN_ABOVE`
+as unknown."""
+
+FLO_UNKNOWN_ABOVE = 1e9
+
+_FLO_HEADER = np.dtype([("magic", "<f4"), ("width", "<i4"), ("height", "<i4")])
+
+
+def _flow_and_valid(path: Path, flow: Any, valid: Any) -> tuple[np.ndarray, np.ndarray]:
+    flow = np.asarray(flow, dtype=np.float64)
+    if flow.ndim != 3 or flow.shape[2] != 2 or 0 in flow.shape:
+        raise ValueError(f"cannot write {path}: flow must be (H, W, 2) px, got shape {flow.shape}")
+    valid = np.asarray(valid)
+    if valid.dtype != bool or valid.shape != flow.shape[:2]:
+        raise ValueError(f"cannot write {path}: valid must be a bool array of shape {flow.shape[:2]} (H, W), "
+                         f"got {valid.dtype} {valid.shape}")
+    bad = valid & ~np.isfinite(flow).all(axis=2)
+    if bad.any():
+        y, x = (int(v[0]) for v in np.nonzero(bad))
+        raise ValueError(f"cannot write {path}: flow at valid pixel (x={x}, y={y}) is not finite")
+    return flow, valid
+
+
+def write_flo(path: str | os.PathLike, flow: Any, valid: Any) -> Path:
+    """Write a flow as a Middlebury ``.flo`` file, atomically.
+
+    Layout (little-endian): float32 :data:`FLO_MAGIC`, int32 width, int32
+    height, then ``height * width`` pairs of float32 ``(u, v)``, row by row.
+
+    Parameters
+    ----------
+    path : path-like
+        The file, ``.flo``.
+    flow : (H, W, 2) array_like of float
+        Flow in px, ``[..., 0]`` along x; stored as float32.
+    valid : (H, W) bool
+        False where the flow is unknown: both components are written as
+        :data:`FLO_UNKNOWN` (Middlebury's "unknown" is any value above 1e9).
+
+    Raises
+    ------
+    ValueError
+        Not ``.flo``, wrong shapes, or a non-finite flow at a valid pixel.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".flo":
+        raise ValueError(f"cannot write {path}: a Middlebury flow file is a .flo, got {path.suffix!r}")
+    flow, valid = _flow_and_valid(path, flow, valid)
+    values = np.where(valid[..., None], flow, FLO_UNKNOWN).astype("<f4")
+    header = np.array([(FLO_MAGIC, flow.shape[1], flow.shape[0])], dtype=_FLO_HEADER)
+    return write_atomically(path, header.tobytes() + values.tobytes())
+
+
+def read_flo(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a Middlebury ``.flo`` file.
+
+    Returns
+    -------
+    flow : (H, W, 2) float32
+        px, ``[..., 0]`` along x; NaN where unknown.
+    valid : (H, W) bool
+        False where a component exceeds 1e9 in magnitude (Middlebury's unknown) or is not finite.
+
+    Raises
+    ------
+    ValueError
+        Naming the file: empty, a wrong magic number, a bad size, or a
+        length that does not match ``width * height`` pairs.
+    """
+    path = Path(path)
+    require_content(path, "a 12-byte header (magic, width, height)")
+    data = path.read_bytes()
+    if len(data) < _FLO_HEADER.itemsize:
+        raise ValueError(f"{path} ends inside its .flo header ({len(data)} of {_FLO_HEADER.itemsize} bytes)")
+    header = np.frombuffer(data, _FLO_HEADER, count=1)[0]
+    if header["magic"] != np.float32(FLO_MAGIC):
+        raise ValueError(f"{path} is not a Middlebury .flo file: magic {float(header['magic'])!r}, "
+                         f"expected {FLO_MAGIC}")
+    width, height = int(header["width"]), int(header["height"])
+    if not (0 < width < 2**20 and 0 < height < 2**20):
+        raise ValueError(f"{path}: .flo size {width}x{height} is not a plausible image size")
+    expected = _FLO_HEADER.itemsize + width * height * 8
+    if len(data) != expected:
+        raise ValueError(f"{path}: a {width}x{height} .flo file holds {expected} bytes, this one {len(data)}")
+    flow = np.frombuffer(data, "<f4", offset=_FLO_HEADER.itemsize).reshape(height, width, 2).astype(np.float32)
+    valid = (np.abs(flow) <= FLO_UNKNOWN_ABOVE).all(axis=2)
+    flow[~valid] = np.nan
+    return flow, valid
+
+
+MVSEC_KEYS = ("timestamps", "x_flow_dist", "y_flow_dist")
+"""The arrays of an MVSEC ``*_gt_flow_dist.npz`` file."""
+
+
+def write_mvsec_npz(path: str | os.PathLike, timestamps: Any, flow: Any, valid: Any) -> Path:
+    """Write flows in MVSEC's ground-truth layout (``np.load`` keys :data:`MVSEC_KEYS`), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The file, ``.npz``.
+    timestamps : (N,) array_like of float
+        Time of each flow in seconds (MVSEC: the start of its interval).
+    flow : (N, H, W, 2) array_like of float
+        Displacement in px; stored as float64 ``x_flow_dist`` (``[..., 0]``)
+        and ``y_flow_dist`` (``[..., 1]``), each (N, H, W).
+    valid : (N, H, W) bool
+        MVSEC has no validity map: its unknown flow is 0, so that is what
+        invalid pixels hold.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".npz":
+        raise ValueError(f"cannot write {path}: MVSEC ground truth is a .npz, got {path.suffix!r}")
+    flow, valid, timestamps = np.asarray(flow, np.float64), np.asarray(valid), np.asarray(timestamps, np.float64)
+    if flow.ndim != 4 or flow.shape[3] != 2 or valid.shape != flow.shape[:3] or timestamps.shape != flow.shape[:1]:
+        raise ValueError(f"cannot write {path}: expected timestamps (N,), flow (N, H, W, 2), valid (N, H, W); got "
+                         f"{timestamps.shape}, {flow.shape}, {valid.shape}")
+    flow = np.where(valid[..., None] & np.isfinite(flow), flow, 0.0)
+    buffer = io.BytesIO()
+    np.savez(buffer, timestamps=timestamps, x_flow_dist=flow[..., 0], y_flow_dist=flow[..., 1])
+    return write_atomically(path, buffer.getvalue())
+
+
+def read_mvsec_npz(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read an MVSEC-style ground-truth ``.npz``: ``(timestamps (N,) s, flow (N, H, W, 2) px)``."""
+    path = Path(path)
+    require_content(path, "a zip archive")
+    try:
+        with np.load(path) as archive:
+            missing = [key for key in MVSEC_KEYS if key not in archive.files]
+            if missing:
+                raise ValueError(f"{path}: not MVSEC ground truth: no key {', '.join(missing)} "
+                                 f"(expected {', '.join(MVSEC_KEYS)})")
+            timestamps = archive["timestamps"]
+            flow = np.stack([archive["x_flow_dist"], archive["y_flow_dist"]], axis=-1)
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise ValueError(f"{path} is not a readable .npz archive: {err}") from None
+    return timestamps, flow

@@ -80,6 +80,8 @@ def _read_header(handle: TextIO, path: Path) -> re.Match:
     except UnicodeDecodeError:
         header = "<not ASCII text>"
     match = _HEADER_PATTERN.match(header)
+    if match is not None and not header.endswith("\n"):
+        raise ValueError(f"{path} ends inside its header line ({len(header)} characters): the file is cut")
     if match is None:
         raise ValueError(
             f"{path} does not start with a tsmsim text header: expected a first line like "
