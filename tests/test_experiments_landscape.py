@@ -88,7 +88,10 @@ def test_on_sharp_edges_both_minima_are_the_truth_and_the_shifted_surface_is_the
     for name in LANDSCAPE_LOSSES:
         np.testing.assert_array_equal(result.argmin(name), TRUTH)
     unsmoothed = compute_landscapes(case, variant="filled", radius=2.5, step=0.5)
-    np.testing.assert_allclose(unsmoothed.shifted_back, unsmoothed.surface, rtol=0, atol=1e-12)
+    # Equal up to where the renders fall: crossing times are interpolated between renders every
+    # lambda / speed s, which need not divide dt, so a pixel's event and its shifted twin differ by
+    # ~1e-5 s. A wrong shift is off by a whole dt (5e-3 s).
+    np.testing.assert_allclose(unsmoothed.shifted_back, unsmoothed.surface, rtol=0, atol=5e-5)
     assert unsmoothed.surface.min() < -0.04 and unsmoothed.surface.max() > -0.01  # old and recent events alike
 
 

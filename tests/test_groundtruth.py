@@ -223,7 +223,7 @@ def test_latest_times_are_each_pixels_last_event_in_the_window():
 def test_a_pixel_a_trailing_edge_left_just_after_a_render_keeps_the_edges_motion(lead):
     # A rectangle on a uniform ground moving up 300 px/s; its side columns lie on pixel centres, half
     # covered. A pixel the rectangle leaves just after a render fires its last event at the next render,
-    # up to 1 ms later (1 / min_rate): that event is the rectangle's, so its truth is the rectangle's motion.
+    # up to one render interval later: that event is the rectangle's, so its truth is the rectangle's motion.
     # Before the fix the truth looked for the rectangle within 1 ms of the event only, and gave 30 of 392
     # pixels (lead 10.3 ms) the ground's zero; with a lead of 10 ms, events just after the window's start
     # had their cause before it.
@@ -251,7 +251,15 @@ def test_a_pixel_a_trailing_edge_left_just_after_a_render_keeps_the_edges_motion
 
 
 def test_the_truths_render_interval_is_the_samplers_longest_gap():
-    from tsmsim.groundtruth import RENDER_INTERVAL
+    # The default render_interval is the longest step the default sampler takes in the window: with
+    # it given explicitly, the truth is the same.
+    from tsmsim.groundtruth import event_flow_truth
+    from tsmsim.scene import load_scene
     from tsmsim.sensor import SamplingConfig
 
-    assert RENDER_INTERVAL == 1.0 / SamplingConfig().min_rate
+    renderer = PlanarRenderer(load_scene("rectangle"))
+    latest = np.full(renderer.shape, 0.05)
+    longest = SamplingConfig().max_displacement / renderer.max_speed(0.05)  # constant speed
+    derived = event_flow_truth(renderer, 0.05, 0.05, 0.005, latest)
+    given_ = event_flow_truth(renderer, 0.05, 0.05, 0.005, latest, render_interval=longest)
+    assert all(np.array_equal(a, b) for a, b in zip(derived, given_))

@@ -151,9 +151,10 @@ def test_the_suffix_picks_the_format_and_raw_is_evt3():
         event_format("x.raw", "evt4")
 
 
-def test_simulate_writes_aedat4(tmp_path):
+def test_simulate_writes_aedat4_and_states_the_loss_in_one_line(tmp_path, capsys):
     out = tmp_path / "run.aedat4"
-    with pytest.warns(LossyFormatWarning, match="AEDAT4 stores integer microseconds"):
-        assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.02"]) == 0
+    assert main(["simulate", "rectangle", "-o", str(out), "--duration", "0.02"]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "AEDAT4 stores integer microseconds" in line]
+    assert len(notes) == 1 and notes[0].startswith("tsmsim simulate: note: ")
     events = read_events(out)
     assert len(events) > 0 and np.array_equal(np.rint(events.t * 1e6) / 1e6, events.t)

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from tsmsim.sensor import SamplingConfig, max_log_rate, next_sample_time, next_sample_time_checked
+from tsmsim.sensor import SamplingConfig, longest_step, max_log_rate, next_sample_time, next_sample_time_checked
+from tsmsim.sensor.sampling import BOUND_TOLERANCE
 
 RELATIVE_SLACK = 1e-12  # float rounding of the bounds themselves
 
@@ -19,13 +20,18 @@ def rounding(t: float, t_next: float) -> float:
 
 @st.composite
 def sampling_configs(draw):
-    min_rate = draw(st.floats(1.0, 1e4))
+    min_rate = draw(st.one_of(st.none(), st.floats(1.0, 1e4)))
     return SamplingConfig(
         max_displacement=draw(st.floats(0.05, 2.0)),
         max_log_change=draw(st.one_of(st.none(), st.floats(0.01, 1.0))),
         min_rate=min_rate,
-        max_rate=draw(st.floats(min_rate, 1e7)),
+        max_rate=draw(st.floats(min_rate or 1.0, 1e7)),
     )
+
+
+def longest(config: SamplingConfig) -> float:
+    """The step the rate floor allows, seconds (infinite without a floor)."""
+    return np.inf if config.min_rate is None else 1 / config.min_rate
 
 
 times = st.floats(-100.0, 100.0)
@@ -66,7 +72,7 @@ def test_sampling_rate_stays_within_its_bounds(config, t, duration, speed, log_r
     t_end = t + duration
     t_next = next_sample_time(t, t_end, speed, log_rate, config)
     step, error = t_next - t, rounding(t, t_end)
-    assert step <= 1 / config.min_rate * (1 + RELATIVE_SLACK) + error
+    assert step <= longest(config) * (1 + RELATIVE_SLACK) + error
     assert step >= min(1 / config.max_rate, t_end - t) - error
 
 
@@ -74,7 +80,7 @@ def test_sampling_rate_stays_within_its_bounds(config, t, duration, speed, log_r
 def test_the_step_is_the_tightest_rule(config, speed):
     # With only the motion and rate rules active, the step is exactly the smallest one.
     step = next_sample_time(0.0, 1e6, speed, 0.0, config)
-    expected = max(min(config.max_displacement / speed, 1 / config.min_rate), 1 / config.max_rate)
+    expected = max(min(config.max_displacement / speed, longest(config)), 1 / config.max_rate)
     assert step == pytest.approx(expected, rel=1e-12)
 
 
@@ -93,7 +99,7 @@ def test_checked_step_bounds_displacement_under_acceleration(config, speed0, acc
     step = t_next - t
     displacement = speed0 * step + 0.5 * acceleration * step**2  # exact integral of the speed
     assert t < t_next <= t + 1.0
-    assert capped(step / 2, config) or displacement <= config.max_displacement * (1 + RELATIVE_SLACK)
+    assert capped(step / 2, config) or displacement <= config.max_displacement * (1 + BOUND_TOLERANCE)
 
 
 def test_unchecked_step_overshoots_under_acceleration():
@@ -160,3 +166,62 @@ def test_max_rate_below_min_rate_is_rejected():
 def test_bad_arguments_are_rejected(arguments, message):
     with pytest.raises(ValueError, match=message):
         next_sample_time(*arguments, SamplingConfig())
+
+
+def test_without_a_floor_a_still_scene_is_rendered_at_its_ends_only():
+    config = SamplingConfig()
+    assert config.min_rate is None
+    assert next_sample_time(0.0, 60.0, 0.0, 0.0, config) == 60.0
+    assert next_sample_time_checked(0.0, 60.0, lambda time: 0.0, config) == 60.0
+
+
+def test_without_a_floor_the_motion_sets_the_rate():
+    # 20 px/s at lambda: lambda / 20 s per render, not a fixed 1 ms.
+    config = SamplingConfig(max_displacement=0.25)
+    assert next_sample_time_checked(0.0, 60.0, lambda time: 20.0, config) == pytest.approx(0.25 / 20.0, rel=1e-12)
+
+
+@given(speed=st.floats(1e-2, 1e6), lam=st.floats(0.01, 2.0), t0=st.floats(0.0, 100.0))
+def test_constant_speed_takes_no_halvings(speed, lam, t0):
+    # The end-of-step check recomputes lambda / speed * speed, a rounding unit off lambda at most:
+    # within BOUND_TOLERANCE it must not halve, over a whole sequence of steps.
+    config = SamplingConfig(max_displacement=lam, max_rate=1e12)  # no cap: the motion rule alone
+    expected = lam / speed
+    t = t0
+    for _ in range(50):
+        t_next = next_sample_time_checked(t, t0 + 1e9, lambda time: speed, config, speed_bound=lambda a, b: speed)
+        assert t_next - t == pytest.approx(expected, rel=1e-6)
+        t = t_next
+
+
+def test_a_speed_bound_over_the_step_catches_a_peak_the_ends_miss():
+    # Speed peaks in the middle of the first proposed step: 1 px/s at both ends, 1000 px/s at t = 0.25.
+    def speed_at(time):
+        return 1.0 + 999.0 * max(0.0, 1.0 - abs(time - 0.25) / 0.01)
+
+    config = SamplingConfig(max_displacement=0.5)
+    ends_only = next_sample_time_checked(0.0, 0.5, speed_at, config)
+    assert ends_only == 0.5  # the end speed is 1 px/s: the peak is missed
+
+    def bound(a, b):
+        return max(speed_at(a), speed_at(0.5 * (a + b)), speed_at(b))
+
+    checked = next_sample_time_checked(0.0, 0.5, speed_at, config, speed_bound=bound)
+    assert bound(0.0, checked) * checked <= config.max_displacement * (1 + BOUND_TOLERANCE)
+    assert checked < 0.25
+
+
+@given(config=sampling_configs(), speed=st.floats(1e-3, 1e5), duration=st.floats(1e-3, 10.0))
+def test_longest_step_bounds_every_step_in_the_window(config, speed, duration):
+    # A speed that varies over the window: every step the sampler takes inside it is at most longest_step.
+    def speed_at(time):
+        return speed * (1.0 + 0.5 * np.sin(7.0 * time))
+
+    bound = longest_step(speed_at, 0.0, duration, config)
+    t = 0.0
+    for _ in range(200):
+        if t >= duration:
+            break
+        t_next = next_sample_time(t, duration, speed_at(t), 0.0, config)
+        assert t_next - t <= bound * (1 + 1e-9) + rounding(t, t_next) or t_next == duration
+        t = t_next

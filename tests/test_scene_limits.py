@@ -84,7 +84,8 @@ def test_a_speed_just_below_the_limit_loads_and_just_above_is_refused():
     ok = _scene("rectangle", ("foreground", 0, "motion", "velocity"), [0.99 * MAX_IMAGE_SPEED, 0.0])
     assert scene_from_dict(ok).foreground[0].motion.translation.derivative(0.0)[0] == 0.99 * MAX_IMAGE_SPEED
     message = _refusal(_scene("rectangle", ("foreground", 0, "motion", "velocity"), [1.01 * MAX_IMAGE_SPEED, 0.0]))
-    assert message.startswith("limits.toml: foreground[0].motion.velocity: the image speed reaches 505000 px/s")
+    assert message.startswith(f"limits.toml: foreground[0].motion.velocity: the image speed reaches "
+                              f"{1.01 * MAX_IMAGE_SPEED:g} px/s")
     assert "MAX_IMAGE_SPEED" in message
 
 
@@ -113,7 +114,9 @@ def test_keyframes_extrapolated_to_overflow_are_refused_naming_them():
 
 
 def test_a_scale_that_overflows_is_refused_naming_it():
-    message = _refusal(_scene("objects", ("duration",), 1e3))  # exp(1.0 * 1000 s) overflows
+    data = _scene("objects", ("duration",), 1e3)  # exp(1.0 * 1000 s) overflows
+    data["foreground"][1]["motion"]["angular_velocity"] = 0.0  # else its speed passes the limit first
+    message = _refusal(data)
     assert message.startswith("limits.toml: foreground[2].motion.scale_rate: ")
 
 

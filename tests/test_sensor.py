@@ -155,22 +155,31 @@ def test_threshold_mismatch_never_loses_events_on_slow_ramps(seed, contrast, mis
 
 
 def plain_python_pixel(times, logs, c_pos, c_neg, refractory, leak_rate):
-    """The model's specification for one pixel, written as directly as possible."""
-    ref, t_last, events = logs[0], -np.inf, []
+    """The model's specification for one pixel, written as directly as possible.
+
+    Each level is the log intensity at reset plus whole thresholds; the leak
+    drift of the reference since reset counts as that much more log intensity.
+    """
+    n_on, n_off, t_last, events = 0, 0, -np.inf, []
+
+    def level(n_on, n_off):
+        return logs[0] + ((n_on - n_off) * c_pos + n_off * (c_pos - c_neg))
+
     for t0, t1, l0, l1 in zip(times, times[1:], logs, logs[1:]):
-        drift = c_pos * leak_rate * (t1 - t0)  # the reference drifts down by this over the interval
-        l1_eff = l1 + drift
-        step, polarity = (c_pos, 1) if l1_eff > l0 else (-c_neg, -1)
-        level = ref + step
-        while l1_eff != l0 and (level - l1_eff) * polarity <= 0:
-            t_event = t0 + (level - l0) * ((t1 - t0) / (l1_eff - l0))
+        l0_eff = l0 + c_pos * (leak_rate * (t0 - times[0]))
+        l1_eff = l1 + c_pos * (leak_rate * (t1 - times[0]))
+        rising = l1_eff > l0_eff
+        polarity = 1 if rising else -1
+        while l1_eff != l0_eff:
+            next_level = level(n_on + 1, n_off) if rising else level(n_on, n_off + 1)
+            if (next_level - l1_eff) * polarity > 0:
+                break
+            t_event = t0 + (next_level - l0_eff) * ((t1 - t0) / (l1_eff - l0_eff))
             t_event = min(max(t_event, np.nextafter(t0, np.inf)), t1)
             if t_event - t_last >= refractory:
                 events.append((t_event, polarity))
                 t_last = t_event
-            ref = level
-            level = ref + step
-        ref -= drift
+            n_on, n_off = n_on + rising, n_off + (not rising)
     return events
 
 

@@ -29,7 +29,21 @@ def _small(name: str):
 def test_static_scene_without_noise_gives_no_events():
     result = simulate(scene_from_dict(STATIC))
     assert len(result.events) == 0
-    assert len(result.render_times) > 10
+    # Nothing moves, so the motion rule sets no rate and there is no floor: the two ends only.
+    np.testing.assert_array_equal(result.render_times, [0.0, scene_from_dict(STATIC).duration])
+    with_floor = simulate(scene_from_dict(STATIC), sampling=SamplingConfig(min_rate=200.0))
+    assert len(with_floor.events) == 0 and len(with_floor.render_times) > 10
+
+
+def test_noise_needs_no_renders_of_a_still_scene():
+    # Shot noise is drawn per interval, uniformly in time: two renders give the same rate as many.
+    sensor = SensorConfig(shot_noise_rate=50.0)
+    sparse = simulate(scene_from_dict(STATIC), sensor, seed=3)
+    dense = simulate(scene_from_dict(STATIC), sensor, sampling=SamplingConfig(min_rate=1000.0), seed=3)
+    pixels = STATIC["camera"]["width"] * STATIC["camera"]["height"]
+    expected = 50.0 * pixels * scene_from_dict(STATIC).duration
+    for result in (sparse, dense):
+        assert abs(len(result.events) - expected) < 5 * np.sqrt(expected)
 
 
 def test_same_seed_gives_identical_events_and_another_seed_differs():

@@ -156,8 +156,7 @@ def test_the_rule_matches_a_pixel_model_driven_with_any_samples(seed, n_samples,
     arguments = dict(contrast_pos=model.threshold_pos, contrast_neg=model.threshold_neg, refractory=refractory,
                      leak_rate=leak_rate)
     first = threshold_crossings(samples[: k + 1], times[: k + 1], **arguments)
-    second = threshold_crossings(samples[k:], times[k:], reference=first.reference,
-                                 last_event_time=first.last_event_time, **arguments)
+    second = threshold_crossings(samples[k:], times[k:], continue_from=first, **arguments)
     whole = threshold_crossings(samples, times, **arguments)
     np.testing.assert_array_equal(first.on + second.on, whole.on)
     np.testing.assert_array_equal(first.off + second.off, whole.off)
@@ -294,6 +293,30 @@ def test_threshold_rule_on_a_hand_computed_ramp():
     refractory = threshold_crossings(samples, [0.0, 1.0, 2.0], contrast_pos=0.25, contrast_neg=0.25,
                                      refractory=0.45)
     assert (refractory.on.item(), refractory.off.item(), refractory.reference.item()) == (2, 1, 0.5)
+
+
+def test_a_return_to_a_level_reaches_it_again():
+    # The scale issue's case: a 0.2 object passing twice over a 0.8 background, default threshold 0.2 and
+    # eps 1e-3. Exactly, each transition crosses 6 levels (log(0.801 / 0.201) = 6.91 thresholds) and the
+    # 6th on the way back is the background's own level: [6, 6, 6, 6]. Levels built by adding 0.2 step by
+    # step miss the return crossings ([6, 5, 5, 5]).
+    from tsmsim.sensor import log_intensity
+
+    intensity = np.array([0.8, 0.5, 0.2, 0.5, 0.8, 0.5, 0.2, 0.5, 0.8])
+    samples = log_intensity(intensity.reshape(-1, 1), 1e-3).reshape(-1, 1, 1)
+    times = np.arange(intensity.size) * 1e-3
+    per_transition = []
+    state = None
+    for k in range(0, intensity.size - 1, 2):
+        crossings = threshold_crossings(samples[k:k + 3], times[k:k + 3], contrast_pos=0.2, contrast_neg=0.2,
+                                        continue_from=state)
+        per_transition.append(int(crossings.on.item() + crossings.off.item()))
+        state = crossings
+    assert per_transition == [6, 6, 6, 6]
+    model = PixelModel(height=1, width=1)
+    model.reset_log(samples[0], times[0])
+    events = Events.concatenate([model.step_log(s, t) for s, t in zip(samples[1:], times[1:])], width=1, height=1)
+    assert len(events) == 24
 
 
 def test_event_counts_accept_events_objects_mappings_and_structured_arrays():

@@ -7,8 +7,17 @@ separate :mod:`estimator` package.
 """
 
 from tsmsim.events import Events
-from tsmsim.groundtruth import GroundTruth
 
 __version__ = "0.1.0"
 
 __all__ = ["Events", "GroundTruth", "__version__"]
+
+
+def __getattr__(name: str):
+    # GroundTruth on first use: tsmsim.groundtruth brings the renderer and its numba kernels, which a
+    # plain `import tsmsim` (the pytest plugin's, for one) does not need.
+    if name == "GroundTruth":
+        from tsmsim.groundtruth import GroundTruth
+
+        return GroundTruth
+    raise AttributeError(f"module 'tsmsim' has no attribute {name!r}")

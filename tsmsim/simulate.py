@@ -1,11 +1,16 @@
 """Scene -> events: render at adaptively chosen times and run the pixel model.
 
-The loop renders the scene at ``t``, asks the motion model for the largest
-image speed (at both ends of the proposed step), picks the next render time
-so that no pixel moves more than ``lambda`` px (and, optionally, no pixel's log intensity changes by more than
+The loop renders the scene at ``t``, asks the renderer for the largest
+image speed (at the start of the proposed step, then a bound over the whole
+step), picks the next render time so that no pixel moves more than
+``lambda`` px (and, optionally, no pixel's log intensity changes by more than
 ``max_log_change``), renders again and lets the pixel model turn the pair of
 samples into events. :func:`simulate_chunks` yields the events in time-ordered
 chunks (bounded memory, for streaming to disk); :func:`simulate` collects them.
+
+Any :class:`tsmsim.render.Renderer` can be simulated: the loop only calls its
+``render``, ``max_speed`` and ``speed_bound``, and the ground truth its
+``velocity`` and ``displacement``.
 """
 
 from __future__ import annotations
@@ -13,13 +18,14 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from tsmsim.events import Events
-from tsmsim.groundtruth import GroundTruth, compute_ground_truth, max_speed
+from tsmsim.groundtruth import GroundTruth, compute_ground_truth
+from tsmsim.render.base import Renderer
 from tsmsim.render.planar import PlanarRenderer
 from tsmsim.scene.scene import Scene
 from tsmsim.sensor import (
@@ -32,9 +38,14 @@ from tsmsim.sensor import (
 )
 
 __all__ = [
-    "GT_BATCH", "SimulationResult", "SimulationSummary", "default_ground_truth_times", "simulate",
+    "GT_BATCH", "STAGES", "SimulationResult", "SimulationSummary", "default_ground_truth_times", "simulate",
     "simulate_chunks", "simulate_to_file",
 ]
+
+STAGES = ("render", "speed", "pixel_model", "ground_truth", "write")
+"""The stages whose wall seconds :func:`simulate_chunks` and :func:`simulate_to_file` add up in ``stage_seconds``:
+rendering, the speed bounds of the sampler, the pixel model (threshold crossings and the
+sort by time), the ground-truth maps, and compressing and writing the file."""
 
 CHUNK_EVENTS = 1_000_000
 """Events gathered before a chunk is yielded (bounds memory while streaming)."""
@@ -74,6 +85,8 @@ def simulate_chunks(
     t_end: float | None = None,
     progress: Callable[[float], None] | None = None,
     render_times: list[float] | None = None,
+    renderer: Renderer | None = None,
+    stage_seconds: dict[str, float] | None = None,
 ) -> Iterator[Events]:
     """Yield the events of ``scene`` in time-ordered chunks.
 
@@ -95,35 +108,38 @@ def simulate_chunks(
         Called with the current time after each render.
     render_times : list, optional
         If given, every render time is appended to it.
+    renderer : Renderer, optional
+        What renders ``scene`` (default: a :class:`PlanarRenderer` with
+        ``supersampling``).
+    stage_seconds : dict, optional
+        Wall seconds of the stages ``"render"``, ``"speed"`` and
+        ``"pixel_model"`` (see :data:`STAGES`) are added to it.
     """
     t0, t1 = _window(scene, t_start, t_end)
-    renderer = PlanarRenderer(scene, supersampling)
+    renderer = PlanarRenderer(scene, supersampling) if renderer is None else renderer
+    timer = _StageTimer(stage_seconds)
     h, w = scene.shape
     model = PixelModel(height=h, width=w, config=sensor, seed=seed)
     t = t0
-    image = renderer.render(t)
+    with timer("render"):
+        image = renderer.render(t)
     model.reset(image, t)
     if render_times is not None:
         render_times.append(t)
     use_brightness = sampling.max_log_change is not None
     log_prev = log_intensity(image, sensor.log_eps) if use_brightness else None
     log_rate, pending, n_pending = 0.0, [], 0
-    speeds: dict[float, float] = {}  # a step's end speed is the next step's start speed
-
-    def speed_at(when: float) -> float:
-        if when not in speeds:
-            speeds.clear()  # only the latest times are asked again
-            speeds[when] = max_speed(renderer, when)
-        return speeds[when]
-
     while t < t1:
-        t_next = next_sample_time_checked(t, t1, speed_at, sampling, log_rate)
-        image = renderer.render(t_next)
-        chunk = model.step(image, t_next)
-        if use_brightness:
-            log_now = log_intensity(image, sensor.log_eps)
-            log_rate = max_log_rate(log_prev, log_now, t_next - t)
-            log_prev = log_now
+        with timer("speed"):
+            t_next = next_sample_time_checked(t, t1, renderer.max_speed, sampling, log_rate, renderer.speed_bound)
+        with timer("render"):
+            image = renderer.render(t_next)
+        with timer("pixel_model"):
+            chunk = model.step(image, t_next)
+            if use_brightness:
+                log_now = log_intensity(image, sensor.log_eps)
+                log_rate = max_log_rate(log_prev, log_now, t_next - t)
+                log_prev = log_now
         t = t_next
         if render_times is not None:
             render_times.append(t)
@@ -137,6 +153,27 @@ def simulate_chunks(
             pending, n_pending = [], 0
     if pending:
         yield Events.concatenate(pending, width=w, height=h)
+
+
+class _StageTimer:
+    """``with timer("stage"):`` adds the block's wall seconds to ``seconds[stage]`` (nothing if None)."""
+
+    def __init__(self, seconds: dict[str, float] | None):
+        self._seconds = seconds
+        self._stage = ""
+        self._started = 0.0
+
+    def __call__(self, stage: str) -> "_StageTimer":
+        self._stage = stage
+        return self
+
+    def __enter__(self) -> None:
+        self._started = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        if self._seconds is not None:
+            elapsed = time.perf_counter() - self._started
+            self._seconds[self._stage] = self._seconds.get(self._stage, 0.0) + elapsed
 
 
 def default_ground_truth_times(t_start: float, t_end: float, period: float = GT_PERIOD,
@@ -197,6 +234,10 @@ class SimulationSummary:
         Wall time of the event simulation (ground truth excluded), seconds.
     n_velocity_maps, n_displacement_maps : int
         Ground-truth samples written (0 for files that hold events only).
+    total_seconds : float
+        Wall time of the whole run: events, ground truth and the file.
+    stage_seconds : dict
+        Wall seconds per stage of :data:`STAGES`.
     """
 
     scene: str
@@ -208,6 +249,13 @@ class SimulationSummary:
     seconds: float
     n_velocity_maps: int
     n_displacement_maps: int
+    total_seconds: float = float("nan")
+    stage_seconds: dict = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second of the whole run (above 1: faster than real time)."""
+        return (self.t_end - self.t_start) / self.total_seconds if self.total_seconds > 0 else float("nan")
 
 
 def simulate_to_file(
@@ -267,18 +315,26 @@ def simulate_to_file(
     if events_only:
         times, intervals = times[:0], intervals[:0]
     render_times: list[float] = []
+    stages: dict[str, float] = dict.fromkeys(STAGES, 0.0)
+    timer = _StageTimer(stages)
     started = time.perf_counter()
+    renderer = PlanarRenderer(scene, supersampling)
     with EventFileWriter(path, width=scene.camera.width, height=scene.camera.height,
                          scene_toml=None if events_only else scene.source,
                          metadata=None if events_only else metadata) as writer:
-        for chunk in simulate_chunks(scene, sensor, sampling, seed, supersampling, t0, t1,
-                                     progress=progress, render_times=render_times):
-            writer.append(chunk)
+        for chunk in simulate_chunks(scene, sensor, sampling, seed, supersampling, t0, t1, progress=progress,
+                                     render_times=render_times, renderer=renderer, stage_seconds=stages):
+            with timer("write"):
+                writer.append(chunk)
         elapsed = time.perf_counter() - started
-        renderer = PlanarRenderer(scene, supersampling)
         for start in range(0, max(len(times), len(intervals)), GT_BATCH):  # bounded memory
             batch = slice(start, start + GT_BATCH)
-            writer.write_ground_truth(compute_ground_truth(renderer, times[batch], intervals[batch]))
+            with timer("ground_truth"):
+                truth = compute_ground_truth(renderer, times[batch], intervals[batch])
+            with timer("write"):
+                writer.write_ground_truth(truth)
         n_events = writer.n_events
+        closing = time.perf_counter()
+    stages["write"] += time.perf_counter() - closing  # the final flush and rename
     return SimulationSummary(scene.name, writer.path, n_events, len(render_times), t0, t1, elapsed,
-                             len(times), len(intervals))
+                             len(times), len(intervals), time.perf_counter() - started, stages)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import json
 import tomllib
 from pathlib import Path
@@ -11,7 +12,7 @@ from tsmsim.cli._common import (
     add_force_option, event_formats, finite, non_negative, positive, progress_bar,
 )
 from tsmsim.sensor import (
-    DEFAULT_CONTRAST_THRESHOLD, DEFAULT_LOG_EPS, DEFAULT_MAX_DISPLACEMENT, SamplingConfig, SensorConfig,
+    DEFAULT_CONTRAST_THRESHOLD, DEFAULT_LOG_EPS, SamplingConfig, SensorConfig,
 )
 from tsmsim.simulate import GT_DT, GT_PERIOD
 
@@ -94,14 +95,15 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0,
                    help="random seed of threshold mismatch and noise (default 0); same seed, same bytes")
     g = p.add_argument_group("sampling")
-    g.add_argument("--lambda", dest="max_displacement", type=positive(), default=DEFAULT_MAX_DISPLACEMENT,
+    g.add_argument("--lambda", dest="max_displacement", type=positive(), default=sampling.max_displacement,
                    help=f"largest displacement of any pixel between render times, px "
-                        f"(default {DEFAULT_MAX_DISPLACEMENT})")
-    g.add_argument("--max-log-change", type=positive(), default=None,
-                   help="optional brightness rule: largest log-intensity change between render times, "
-                        "log units (default: off)")
+                        f"(default {sampling.max_displacement:g})")
+    g.add_argument("--max-log-change", type=positive(), default=sampling.max_log_change,
+                   help="brightness rule: largest log-intensity change between render times, log units "
+                        f"(default {'off' if sampling.max_log_change is None else f'{sampling.max_log_change:g}'})")
     g.add_argument("--min-rate", type=positive(), default=sampling.min_rate,
-                   help=f"fewest render times per second, Hz (default {sampling.min_rate:g})")
+                   help="fewest render times per second, Hz (default: none, the motion and brightness rules "
+                        "set the rate)")
     g.add_argument("--supersampling", type=positive(int), default=1,
                    help="render samples per pixel along each axis (default 1)")
     g = p.add_argument_group("ground truth")
@@ -154,10 +156,21 @@ def simulate_scene(scene_name: str, output: Path, args: argparse.Namespace, *, f
     sensor, sampling = sensor_and_sampling(args)
     t_start = args.t_start
     t_end = t_start + (args.duration if args.duration is not None else scene.duration - t_start)
-    with progress_bar(t_start, t_end, "simulating") as update:
-        return simulate_to_file(scene, output, sensor=sensor, sampling=sampling, seed=args.seed,
-                                supersampling=args.supersampling, t_start=t_start, t_end=t_end,
-                                gt_period=args.gt_period, gt_dt=args.gt_dt, progress=update)
+    import warnings
+
+    from tsmsim.io import LossyFormatWarning
+
+    with warnings.catch_warnings(record=True) as caught, progress_bar(t_start, t_end, "simulating") as update:
+        warnings.simplefilter("always", LossyFormatWarning)
+        summary = simulate_to_file(scene, output, sensor=sensor, sampling=sampling, seed=args.seed,
+                                   supersampling=args.supersampling, t_start=t_start, t_end=t_end,
+                                   gt_period=args.gt_period, gt_dt=args.gt_dt, progress=update)
+    for warning in caught:  # what the file's format could not hold: one line, never silent
+        if issubclass(warning.category, LossyFormatWarning):
+            print(f"tsmsim simulate: note: {warning.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+    return summary
 
 
 def print_simulation_summary(s) -> None:
@@ -167,7 +180,13 @@ def print_simulation_summary(s) -> None:
     if s.n_velocity_maps or s.n_displacement_maps:
         print(f"ground truth: {s.n_velocity_maps} velocity maps, {s.n_displacement_maps} displacement maps")
     else:
-        print("ground truth: none (text files hold events only; write .h5 or .npz for ground truth)")
+        from tsmsim.io import event_format
+
+        print(f"ground truth: none ({event_format(s.path).title} files hold events only; "
+              "write .h5 or .npz for ground truth)")
+    stages = ", ".join(f"{name.replace('_', ' ')} {seconds:.2f} s" for name, seconds in s.stage_seconds.items())
+    print(f"real-time factor {s.real_time_factor:.3g} ({s.t_end - s.t_start:.3f} simulated s in "
+          f"{s.total_seconds:.2f} wall s: {stages})")
     print(f"wrote {s.path}")
 
 
@@ -199,8 +218,17 @@ def _stored_scene_name(text: str) -> str | None:
 
 def _cmd_info(args) -> int:
     from tsmsim.io import describe_events, open_ground_truth, read_metadata, read_scene_toml
+    from tsmsim.io.flow_sequence import is_flow_sequence, read_flow_sequence
 
     path = Path(args.file)
+    if is_flow_sequence(path):
+        flows = read_flow_sequence(path)
+        print(f"file      {path}")
+        print(f"flows     {flows.t0.size} windows of {flows.shape[1]} x {flows.shape[0]} px, method {flows.method}")
+        if flows.t0.size:
+            print(f"time      t0 = {flows.t0[0]:.6f} .. {flows.t0[-1]:.6f} s, tau {flows.tau * 1e3:g} ms, "
+                  f"dt {flows.dt * 1e3:g} ms (flow in px per dt)")
+        return 0
     events = describe_events(path)
     print(f"file      {path}")
     print(f"sensor    {events.width} x {events.height}")

@@ -127,6 +127,35 @@ def _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off):
             out[j, i] = col + (1.0 - cov) * out[j, i]
 
 
+@numba.njit(cache=True)
+def _row_folded(out, j, tex, hinv, border, y, step, off):
+    """Row ``j`` of an opaque texture whose border rule fills all of the plane (repeat, clamp,
+    reflect), in front of the camera along the whole row: the interior row's lerps, with the four
+    texel indices folded by the border rule."""
+    th, tw = tex.shape
+    bx = hinv[0, 1] * y + hinv[0, 2]
+    by = hinv[1, 1] * y + hinv[1, 2]
+    bz = hinv[2, 1] * y + hinv[2, 2]
+    for i in range(out.shape[1]):
+        x = i * step + off
+        z = hinv[2, 0] * x + bz
+        u = (hinv[0, 0] * x + bx) / z
+        v = (hinv[1, 0] * x + by) / z
+        fu, fv = np.floor(u), np.floor(v)
+        iu, iv = int(fu), int(fv)
+        au, av = u - fu, v - fv
+        u0, u1 = _fold(iu, tw, border), _fold(iu + 1, tw, border)
+        v0, v1 = _fold(iv, th, border), _fold(iv + 1, th, border)
+        top = tex[v0, u0] + au * (tex[v0, u1] - tex[v0, u0])
+        bottom = tex[v1, u0] + au * (tex[v1, u1] - tex[v1, u0])
+        out[j, i] = top + av * (bottom - top)
+
+
+@numba.njit(cache=True)
+def _in_front(hinv, x, y):
+    return hinv[2, 0] * x + hinv[2, 1] * y + hinv[2, 2] > 0.0
+
+
 @numba.njit(cache=True, parallel=True)
 def _composite(out, tex, alpha, has_alpha, hinv, border, ss):
     """Composite one layer over ``out`` (H*ss, W*ss), each output sample independent."""
@@ -143,6 +172,9 @@ def _composite(out, tex, alpha, has_alpha, hinv, border, ss):
         # as (out, j), not as views out[j]: a view per row costs more than the row.)
         if not has_alpha and _interior(hinv, off, y, tw, th) and _interior(hinv, x_last, y, tw, th):
             _row_interior(out, j, tex, hinv, y, step, off)
+        elif (not has_alpha and border != _TRANSPARENT and _in_front(hinv, off, y)
+              and _in_front(hinv, x_last, y)):  # z is linear along the row: both ends in front, all of it
+            _row_folded(out, j, tex, hinv, border, y, step, off)
         else:
             _row_general(out, j, tex, alpha, has_alpha, hinv, border, y, step, off)
 
@@ -198,8 +230,16 @@ def _box_mean(buf, ss, out):
             out[j, i] = acc * norm
 
 
+_SPEEDS_KEPT = 16
+"""Times whose :meth:`PlanarRenderer.max_speed` is remembered."""
+
+
 class PlanarRenderer:
     """Renders a :class:`~tsmsim.scene.scene.Scene` of planar layers.
+
+    A :class:`~tsmsim.render.base.Renderer`: besides images it gives the
+    exact optical flow of its layers' motion models
+    (:mod:`tsmsim.groundtruth`, numba kernels).
 
     Parameters
     ----------
@@ -214,19 +254,33 @@ class PlanarRenderer:
             raise ValueError(f"supersampling must be a positive integer, got {supersampling!r}")
         self.scene = scene
         self.supersampling = int(supersampling)
+        # Kernel tables of the ground truth (tsmsim.render.flow_kernels): every layer's coverage
+        # texture (its alpha, or for a layer without alpha a solid block of ones of the texture's
+        # size) raveled into one array, where each layer's `cover` is a view.
+        shapes = np.array([layer.texture.shape for layer in scene.layers], np.int64).reshape(-1, 2)
+        sizes = shapes[:, 0] * shapes[:, 1]
+        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        covers = np.ones(int(sizes.sum()), np.float32)
         self._layers = []
-        for layer in scene.layers:
+        for layer, start, size in zip(scene.layers, offsets, sizes):
             tex = layer.texture
             alpha = tex.alpha if tex.alpha is not None else np.ones((1, 1), np.float32)
-            # For coverage, a layer without alpha is a solid block of ones of the texture's size.
-            cover = tex.alpha if tex.alpha is not None else np.ones(tex.shape, np.float32)
+            cover = covers[start:start + size].reshape(tex.shape)
+            if tex.alpha is not None:
+                cover[:] = tex.alpha
             self._layers.append((layer, tex.intensity, alpha, tex.alpha is not None, cover))
+        self._covers, self._cover_offsets, self._cover_shapes = covers, offsets, shapes
+        self._opaque = np.array([layer.texture.alpha is None for layer in scene.layers], bool)
+        self._borders = np.array([_BORDER_CODES[layer.border] for layer in scene.layers], np.int64)
+        self._frames: dict = {}  # the ground truth's matrices and visibility at its latest times (groundtruth._frame)
         ss = self.supersampling
         h, w = scene.shape
         self._buffer_shape = (h * ss, w * ss)
+        self._speeds: dict[float, float] = {}
 
     @property
     def shape(self) -> tuple[int, int]:
+        """``(H, W)``: the sensor's height and width in pixels."""
         return self.scene.shape
 
     def render(self, t: float) -> np.ndarray:
@@ -256,6 +310,70 @@ class PlanarRenderer:
             _coverage_range(lowest[k], highest[k], cover, not has_alpha, hinv, _BORDER_CODES[layer.border],
                             self.supersampling)
         return lowest, highest
+
+    def velocity(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Instantaneous optical flow at ``t`` (s): ``(velocity (H, W, 2) float32 px/s, mask (H, W) bool)``.
+
+        Each pixel takes the velocity of the topmost layer that fully covers it;
+        the mask is False on anti-aliased edges (a layer above touches the
+        pixel), where no layer covers it, and where the plane is behind the camera.
+        """
+        from tsmsim.groundtruth import planar_velocity
+
+        return planar_velocity(self, float(t))
+
+    def displacement(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        """Displacement (px) from ``t0`` to ``t1`` (s) of the point seen at each pixel at ``t0``.
+
+        See :func:`tsmsim.groundtruth.displacement_between`. Returns
+        ``(displacement (H, W, 2) float32, mask (H, W) bool)``.
+        """
+        from tsmsim.groundtruth import planar_displacement
+
+        return planar_displacement(self, float(t0), float(t1))
+
+    def max_speed(self, t: float) -> float:
+        """Largest image speed (px/s) of any layer at ``t`` (s), over a grid of image points.
+
+        The grid has :data:`~tsmsim.groundtruth.SPEED_SAMPLES` points a side,
+        corners included, and looks at every layer whether visible or not. For
+        affine layers the speed is a convex function of the pixel, so this is
+        the maximum over the frame; for planes in perspective, an estimate.
+        The last few times asked are remembered: the sampler asks each one
+        again (a step's end is the next step's start, :meth:`speed_bound`).
+        """
+        from tsmsim.groundtruth import planar_max_speed
+
+        t = float(t)
+        speed = self._speeds.get(t)
+        if speed is None:
+            if len(self._speeds) >= _SPEEDS_KEPT:
+                self._speeds.clear()
+            speed = self._speeds[t] = planar_max_speed(self, t)
+        return speed
+
+    def speed_bound(self, t0: float, t1: float) -> float:
+        """Largest image speed (px/s) over the frame over ``[t0, t1]`` (s): the largest
+        :meth:`max_speed` at ``t0``, at the midpoint and at ``t1``.
+
+        Guarantee: an upper bound (up to rounding) when every layer is affine
+        with translation, angle and log-scale changing at constant rates (the
+        image velocity at a pixel is then affine in time, so the speed is
+        convex in time as well as in the pixel, and peaks at an end of the
+        interval and at a corner of the frame). For keyframed trajectories the
+        speed may peak between the three times, and for planes in perspective
+        between the grid's points: there it is an estimate, as good as the
+        interval is short against the motion's changes.
+
+        Raises
+        ------
+        ValueError
+            ``t0`` or ``t1`` is not finite, or ``t1 < t0``.
+        """
+        t0, t1 = float(t0), float(t1)
+        if not (np.isfinite(t0) and np.isfinite(t1) and t0 <= t1):
+            raise ValueError(f"speed_bound needs finite t0 <= t1 in seconds, got t0={t0!r}, t1={t1!r}")
+        return max(self.max_speed(t) for t in (t0, 0.5 * (t0 + t1), t1))
 
 
 def render(scene: Scene, t: float, supersampling: int = 1) -> np.ndarray:

@@ -18,6 +18,7 @@ from tsmsim.sensor.pixel_model import (
 from tsmsim.sensor.sampling import (
     DEFAULT_MAX_DISPLACEMENT,
     SamplingConfig,
+    longest_step,
     max_log_rate,
     next_sample_time,
     next_sample_time_checked,
@@ -32,6 +33,7 @@ __all__ = [
     "SamplingConfig",
     "SensorConfig",
     "log_intensity",
+    "longest_step",
     "max_log_rate",
     "next_sample_time",
     "next_sample_time_checked",

@@ -2,11 +2,22 @@
 
 Each pixel keeps the log intensity ``L = log(I + eps)`` of the last sample and
 a reference level ``ref``. Between two samples ``L`` is taken as linear in
-time. Each time ``L`` crosses ``ref + C+`` (rising) or ``ref - C-``
+time. Each time ``L`` reaches ``ref + C+`` (rising) or ``ref - C-``
 (falling) the pixel emits one event at the exact interpolated crossing time
 and moves ``ref`` by that threshold, so a change of several thresholds within
 one interval gives several events, each at its own time (Gehrig et al.,
-"ESIM: an Open Event Camera Simulator", CoRL 2018).
+"ESIM: an Open Event Camera Simulator", CoRL 2018). A log intensity exactly
+at a level reaches it.
+
+The reference is never accumulated: each pixel keeps the log intensity
+``L0`` at reset and the integer counts ``n_on`` and ``n_off`` of the ON and
+OFF crossings since, and every level is computed afresh as
+``ref = L0 + ((n_on - n_off) * C+ + n_off * (C+ - C-))``, which is
+``L0 + n_on * C+ - n_off * C-``. With ``C+ == C-`` this is
+``L0 + (n_on - n_off) * C`` rounded once, so a pixel that goes ``k``
+thresholds up and ``k`` down is back at ``L0`` exactly, and a log intensity
+that returns exactly to a level it left reaches it again (adding ``C`` to
+``ref`` step by step lets rounding build up and loses such crossings).
 
 Options, all off by default (:meth:`SensorConfig.realistic` turns all four on):
 
@@ -19,8 +30,9 @@ Options, all off by default (:meth:`SensorConfig.realistic` turns all four on):
   emitted, but it still moves the reference, as in ESIM. So a fast edge
   gives one event and the pixel's reference ends where the edge took it.
 - **Leak**: the reference drifts down by ``C+ * leak_rate`` per second, so a
-  static pixel emits ON events at ``leak_rate`` Hz. The drift is linear in
-  time like ``L``, so leak events get exact crossing times too.
+  static pixel emits ON events at ``leak_rate`` Hz. The drift since reset,
+  ``C+ * leak_rate * (t - t_reset)``, is computed afresh at each sample too
+  and is linear in time like ``L``, so leak events get exact crossing times.
 - **Shot noise**: per sample interval the number of noise events is drawn
   from ``Poisson(rate * dt * H * W)``, then their pixels, times and
   polarities uniformly. Noise events obey the refractory period (they are
@@ -219,12 +231,20 @@ class PixelModel:
         )
         self._log_prev = np.zeros(shape)
         self._log_next = np.zeros(shape)
-        self._reference = np.zeros(shape)
+        # The reference is L at reset plus whole thresholds; the next levels up and down are kept
+        # for the scan that finds the crossing pixels, recomputed from the counts whenever they change.
+        self._log_at_reset = np.zeros(shape)
+        self._n_on = np.zeros(shape, np.int64)
+        self._n_off = np.zeros(shape, np.int64)
+        self._level_up = np.zeros(shape)
+        self._level_down = np.zeros(shape)
         self._last_event_time = np.full(shape, -np.inf)
         self._time: float | None = None
+        self._reset_time = 0.0
         self._row_is_active = np.empty(self._width, np.bool_)
-        self._row_active = np.empty(self._width, np.int64)
-        self._row_reference = np.empty(self._width, np.float64)
+        self._row_active = np.empty(self._width, np.uint32)
+        self._row_n_on = np.empty(self._width, np.int64)
+        self._row_n_off = np.empty(self._width, np.int64)
         self._row_last_event = np.empty(self._width, np.float64)
         capacity = self._height * self._width
         self._buffers = [np.empty(capacity, np.int64), np.empty(capacity, np.float64)]
@@ -259,8 +279,8 @@ class PixelModel:
         """Start (or restart) at time ``t`` from ``image``.
 
         Sets each pixel's reference and last log intensity to
-        ``log(image + eps)`` and forgets previous events (refractory state).
-        Thresholds are kept.
+        ``log(image + eps)``, forgets previous crossings and events
+        (refractory state) and restarts the leak drift. Thresholds are kept.
 
         Parameters
         ----------
@@ -271,17 +291,23 @@ class PixelModel:
         """
         t = _check_time(t)
         self._load_log(self._log_prev, image, "image", from_log=False)
-        np.copyto(self._reference, self._log_prev)
-        self._last_event_time.fill(-np.inf)
-        self._time = t
+        self._restart(t)
 
     def reset_log(self, log_image: np.ndarray, t: float) -> None:
         """Like :meth:`reset`, from log intensity ``(H, W)`` directly."""
         t = _check_time(t)
         self._load_log(self._log_prev, log_image, "log_image", from_log=True)
-        np.copyto(self._reference, self._log_prev)
+        self._restart(t)
+
+    def _restart(self, t: float) -> None:
+        """Reference at the loaded sample ``log_prev``, no crossings, no events yet, leak from ``t``."""
+        np.copyto(self._log_at_reset, self._log_prev)
+        self._n_on.fill(0)
+        self._n_off.fill(0)
+        _refresh_levels(self._log_at_reset, self._n_on, self._n_off, self._threshold_pos, self._threshold_neg,
+                        self._level_up, self._level_down)
         self._last_event_time.fill(-np.inf)
-        self._time = t
+        self._time = self._reset_time = t
 
     def step(self, image: np.ndarray, t: float) -> Events:
         """Events between the previous sample and this one.
@@ -340,12 +366,13 @@ class PixelModel:
         """Advance the state to ``t`` (log_next already loaded); the unsorted events are in ``self._buffers[:n]``."""
         t_prev = self._time
         noise_offsets, noise_t, noise_p = self._draw_noise(t_prev, t)
+        leak = self._config.leak_rate
         n, *self._buffers = _step_kernel(
-            self._log_prev, self._log_next, self._reference, self._last_event_time,
-            self._threshold_pos, self._threshold_neg,
-            t_prev, t, self._config.leak_rate * (t - t_prev), self._config.refractory_period,
-            noise_offsets, noise_t, noise_p,
-            self._row_is_active, self._row_active, self._row_reference, self._row_last_event,
+            self._log_prev, self._log_next, self._log_at_reset, self._n_on, self._n_off,
+            self._level_up, self._level_down, self._last_event_time, self._threshold_pos, self._threshold_neg,
+            t_prev, t, leak * (t_prev - self._reset_time), leak * (t - self._reset_time),
+            self._config.refractory_period, noise_offsets, noise_t, noise_p,
+            self._row_is_active, self._row_active, self._row_n_on, self._row_n_off, self._row_last_event,
             *self._buffers,
         )
         self._log_prev, self._log_next = self._log_next, self._log_prev
@@ -443,40 +470,63 @@ def _emit(word, t_event, t_last, refractory, n, out_word, out_t):
     return n + 1, t_event
 
 
+@numba.njit(inline="always", **_JIT)
+def _level(log_at_reset, n_on, n_off, cp, cn):
+    """The reference after ``n_on`` ON and ``n_off`` OFF crossings: ``L0 + n_on * C+ - n_off * C-``.
+
+    Written so that with ``C+ == C-`` the offset is ``(n_on - n_off) * C``
+    with one rounding: the same net count gives the same level, bit for bit.
+    """
+    return log_at_reset + ((n_on - n_off) * cp + n_off * (cp - cn))
+
+
+@numba.njit(**_JIT)
+def _refresh_levels(log_at_reset, n_on, n_off, threshold_pos, threshold_neg, level_up, level_down):
+    """Recompute every pixel's next levels up and down from its crossing counts."""
+    height, width = log_at_reset.shape
+    for y in range(height):
+        for x in range(width):
+            base, cp, cn = log_at_reset[y, x], threshold_pos[y, x], threshold_neg[y, x]
+            level_up[y, x] = _level(base, n_on[y, x] + 1, n_off[y, x], cp, cn)
+            level_down[y, x] = _level(base, n_on[y, x], n_off[y, x] + 1, cp, cn)
+
+
 @numba.njit(**_JIT)
 def _noisy_pixel_events(
-    pixel_word, l0, l1_eff, ref, step, direction, t_prev, t_first, t_now, t_last, refractory,
+    pixel_word, l0, l1, base, n_on, n_off, cp, cn, direction, t_prev, t_first, t_now, t_last, refractory,
     noise_t, noise_p, j0, j1, n, out_word, out_t,
 ):
     """Events of a pixel with noise events ``noise_t[j0:j1]`` (sorted) in the interval.
 
     Crossings (``direction`` +1, -1, or 0 for none) and noise events are
     merged in time order, a crossing first on a tie, before the refractory
-    filter; noise does not move the reference. Returns ``(n, reference,
+    filter; noise does not move the reference. Returns ``(n, n_on, n_off,
     t_last)``.
     """
-    time_per_log = (t_now - t_prev) / (l1_eff - l0)
-    crossing_word = pixel_word | np.int64(direction > 0)
-    level = ref + step
+    time_per_log = (t_now - t_prev) / (l1 - l0)
+    rising = direction > 0
+    crossing_word = pixel_word | np.int64(rising)
+    level = _level(base, n_on + rising, n_off + (not rising), cp, cn)
     crossing_t = np.inf
-    if direction != 0 and (level - l1_eff) * direction <= 0:
+    if direction != 0 and (level - l1) * direction <= 0:
         crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
     j = j0
     noise_next = noise_t[j] if j < j1 else np.inf
     while min(crossing_t, noise_next) < np.inf:
         if crossing_t <= noise_next:
             n, t_last = _emit(crossing_word, crossing_t, t_last, refractory, n, out_word, out_t)
-            ref = level
-            level = ref + step
+            n_on += rising
+            n_off += not rising
+            level = _level(base, n_on + rising, n_off + (not rising), cp, cn)
             crossing_t = np.inf
-            if (level - l1_eff) * direction <= 0:
+            if (level - l1) * direction <= 0:
                 crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
         else:
             noise_word = pixel_word | np.int64(noise_p[j] > 0)
             n, t_last = _emit(noise_word, noise_next, t_last, refractory, n, out_word, out_t)
             j += 1
             noise_next = noise_t[j] if j < j1 else np.inf
-    return n, ref, t_last
+    return n, n_on, n_off, t_last
 
 
 @numba.njit(**_JIT)
@@ -488,34 +538,41 @@ def _grow(buffer, needed):
 
 @numba.njit(**_JIT)
 def _step_kernel(
-    log_prev, log_next, reference, last_event_time, threshold_pos, threshold_neg,
-    t_prev, t_now, leak_dt, refractory, noise_offsets, noise_t, noise_p,
-    row_is_active, row_active, row_reference, row_last_event, out_word, out_t,
+    log_prev, log_next, log_at_reset, n_on_map, n_off_map, level_up, level_down, last_event_time,
+    threshold_pos, threshold_neg, t_prev, t_now, leak_prev, leak_now, refractory,
+    noise_offsets, noise_t, noise_p,
+    row_is_active, row_active, row_n_on, row_n_off, row_last_event, out_word, out_t,
 ):
     """Advance every pixel from ``t_prev`` to ``t_now``: one serial pass, row by row.
 
-    The reference drifts down by ``C+ * leak_dt`` over the interval, which is
-    the same as the log intensity ending that much higher against a fixed
-    reference. For each row, a branch-free scan finds the pixels that cross
-    a threshold or have noise; the others only drift. Then the events of
-    those pixels are written in pixel order, each pixel's in time order, and
-    the row's new state is committed. If the buffers fill up, the row is
-    redone with larger ones (the state is committed only after), so the
-    output never depends on the buffer size. Returns ``(n, out_word,
-    out_t)``, the events in ``[:n]`` of the (possibly new) buffers.
+    ``leak_prev`` and ``leak_now`` are ``leak_rate * (t - t_reset)`` at the
+    two samples: the reference has drifted down by ``C+`` times that, which
+    is the same as the log intensity being that much higher against the
+    levels of the counts. For each row, a branch-free scan finds the pixels
+    that reach their next level up or down, or have noise; the others keep
+    their state. Then the events of those pixels are written in pixel
+    order, each pixel's in time order, and their state is updated. If the
+    buffers fill up, the row's state is restored from ``row_*`` and the row
+    redone with larger buffers, so the output never depends on the buffer
+    size. Without leak the scan does not read ``C+``, and without a
+    refractory period the last event times are neither read nor kept: the
+    kernel is bound by memory traffic. Returns ``(n, out_word, out_t)``, the
+    events in ``[:n]`` of the (possibly new) buffers.
     """
     height, width = log_prev.shape
     t_first = np.nextafter(t_prev, np.inf)
     has_noise = noise_t.shape[0] > 0
+    uses_t_last = refractory > 0  # with no refractory period every crossing is kept
     n = 0
     for y in range(height):
-        for x in range(width):
-            cp = threshold_pos[y, x]
-            drift = cp * leak_dt
-            ref = reference[y, x]
-            l1_eff = log_next[y, x] + drift
-            row_is_active[x] = (ref + cp <= l1_eff) | (ref - threshold_neg[y, x] >= l1_eff)
-            row_reference[x] = ref - drift
+        if leak_now == 0:
+            for x in range(width):
+                l1 = log_next[y, x]
+                row_is_active[x] = (level_up[y, x] <= l1) | (level_down[y, x] >= l1)
+        else:
+            for x in range(width):
+                l1 = log_next[y, x] + threshold_pos[y, x] * leak_now
+                row_is_active[x] = (level_up[y, x] <= l1) | (level_down[y, x] >= l1)
         if has_noise:
             for x in range(width):
                 row_is_active[x] |= noise_offsets[y * width + x + 1] > noise_offsets[y * width + x]
@@ -528,26 +585,29 @@ def _step_kernel(
             n = n_row_start
             capacity = out_t.shape[0]
             for a in range(n_active):
-                x = row_active[a]
-                cp = threshold_pos[y, x]
-                drift = cp * leak_dt
-                l0 = log_prev[y, x]
-                l1_eff = log_next[y, x] + drift
-                ref = reference[y, x]
-                t_last = last_event_time[y, x]
-                rising = l1_eff > l0
-                step = cp if rising else -threshold_neg[y, x]
+                x = row_active[a]  # unsigned: indexing with it needs no negative-index wraparound
+                cp, cn = threshold_pos[y, x], threshold_neg[y, x]
+                l0 = log_prev[y, x] + cp * leak_prev
+                l1 = log_next[y, x] + cp * leak_now
+                base = log_at_reset[y, x]
+                n_on, n_off = n_on_map[y, x], n_off_map[y, x]
+                t_last = last_event_time[y, x] if uses_t_last else -np.inf
+                row_n_on[a], row_n_off[a], row_last_event[a] = n_on, n_off, t_last  # to redo the row
+                rising = l1 > l0
                 direction = 1 if rising else -1
                 pixel_word = (y << _Y_SHIFT) | (x << _X_SHIFT)
                 j0 = j1 = 0
                 if has_noise:
                     j0, j1 = noise_offsets[y * width + x], noise_offsets[y * width + x + 1]
-                if j0 == j1 and l1_eff != l0:
+                if j0 == j1 and l1 != l0:
                     # The first crossing without branches (most pixels have one), the rest in a loop.
                     word = pixel_word | np.int64(rising)
-                    time_per_log = (t_now - t_prev) / (l1_eff - l0)
-                    level = ref + step
-                    crossed = (level - l1_eff) * direction <= 0
+                    time_per_log = (t_now - t_prev) / (l1 - l0)
+                    level = level_up[y, x] if rising else level_down[y, x]
+                    # The level after this one, computed before knowing whether this one is crossed, so
+                    # that the loop test does not wait on the count update.
+                    level_after = _level(base, n_on + 2 * rising, n_off + 2 * (not rising), cp, cn)
+                    crossed = (level - l1) * direction <= 0
                     crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
                     keep = crossed & (crossing_t - t_last >= refractory)
                     if n < capacity:
@@ -555,28 +615,44 @@ def _step_kernel(
                         out_t[n] = crossing_t
                     n += keep
                     t_last = crossing_t if keep else t_last
-                    ref = level if crossed else ref
-                    level = ref + step
-                    while crossed and (level - l1_eff) * direction <= 0:
+                    n_on += crossed & rising
+                    n_off += crossed & (not rising)
+                    level = level_after if crossed else level
+                    while crossed and (level - l1) * direction <= 0:
                         crossing_t = _crossing_time(level, l0, t_prev, time_per_log, t_first, t_now)
                         n, t_last = _emit(word, crossing_t, t_last, refractory, n, out_word, out_t)
-                        ref = level
-                        level = ref + step
+                        n_on += rising
+                        n_off += not rising
+                        level = _level(base, n_on + rising, n_off + (not rising), cp, cn)
+                    # level is now the next one in the direction of travel.
+                    other = _level(base, n_on + (not rising), n_off + rising, cp, cn)
+                    level_up[y, x] = level if rising else other
+                    level_down[y, x] = other if rising else level
                 else:
-                    n, ref, t_last = _noisy_pixel_events(
-                        pixel_word, l0, l1_eff, ref, step, 0 if l1_eff == l0 else direction,
+                    n, n_on, n_off, t_last = _noisy_pixel_events(
+                        pixel_word, l0, l1, base, n_on, n_off, cp, cn, 0 if l1 == l0 else direction,
                         t_prev, t_first, t_now, t_last, refractory,
                         noise_t, noise_p, j0, j1, n, out_word, out_t,
                     )
-                row_reference[x] = ref - drift
-                row_last_event[a] = t_last
+                    level_up[y, x] = _level(base, n_on + 1, n_off, cp, cn)
+                    level_down[y, x] = _level(base, n_on, n_off + 1, cp, cn)
+                n_on_map[y, x] = n_on
+                n_off_map[y, x] = n_off
+                if uses_t_last:
+                    last_event_time[y, x] = t_last
             if n <= capacity:
                 break
+            for a in range(n_active):  # restore the row's state
+                x = row_active[a]
+                n_on, n_off = row_n_on[a], row_n_off[a]
+                base, cp, cn = log_at_reset[y, x], threshold_pos[y, x], threshold_neg[y, x]
+                n_on_map[y, x] = n_on
+                n_off_map[y, x] = n_off
+                level_up[y, x] = _level(base, n_on + 1, n_off, cp, cn)
+                level_down[y, x] = _level(base, n_on, n_off + 1, cp, cn)
+                if uses_t_last:
+                    last_event_time[y, x] = row_last_event[a]
             out_word, out_t = _grow(out_word, n), _grow(out_t, n)
-        for x in range(width):
-            reference[y, x] = row_reference[x]
-        for a in range(n_active):
-            last_event_time[y, row_active[a]] = row_last_event[a]
     return n, out_word, out_t
 
 

@@ -4,16 +4,20 @@ The pixel model takes the log intensity as linear between two samples, so
 samples must be close enough that this holds: no pixel should move more than
 ``lambda`` pixels (``max_displacement``) between two render times, and,
 optionally, no pixel's log intensity should change by more than
-``max_log_change``. ``min_rate`` and ``max_rate`` bound the sampling rate
-from both sides.
+``max_log_change``. These two rules, which come from the scene's motion
+and brightness, set the render rate: a slow scene gets few renders, a fast
+one many. ``max_rate`` caps the rate; ``min_rate`` (off by default) can
+force a floor.
 
 :func:`next_sample_time` uses the speed at the start of the step. The bound
 ``speed * step <= lambda`` on the displacement then holds only if the speed
 does not increase during the step. :func:`next_sample_time_checked` also
-looks at the speed at the end of the step and halves the step until both
-ends satisfy the bound, which makes it hold whenever the largest speed over
-the step is reached at one of its ends (speed monotone over the step, e.g.
-constant acceleration).
+asks for a bound on the speed over the whole step (a renderer's
+``speed_bound(t0, t1)``; by default the speed at the step's end) and halves
+the step until ``bound * step <= lambda``. With the planar renderer's bound
+(the speed at both ends and the middle) this holds whenever the speed over
+the step peaks at one of those three times: speed monotone over the step
+(constant acceleration) or with a single peak in its middle.
 """
 
 from __future__ import annotations
@@ -23,10 +27,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DEFAULT_MAX_DISPLACEMENT", "SamplingConfig", "max_log_rate", "next_sample_time", "next_sample_time_checked"]
+__all__ = [
+    "BOUND_TOLERANCE", "DEFAULT_MAX_DISPLACEMENT", "SamplingConfig", "longest_step", "max_log_rate",
+    "next_sample_time", "next_sample_time_checked",
+]
 
-DEFAULT_MAX_DISPLACEMENT = 0.5
-"""Default ``lambda``: at most half a pixel of motion between render times."""
+DEFAULT_MAX_DISPLACEMENT = 0.25
+"""Default ``lambda``: at most a quarter pixel of motion between render times. Against a fixed
+20 kHz reference, per-pixel event counts correlate at >= 0.995 on every textured catalogue scene
+over 0.1 s (0.9905 at 0.5 px); see benchmarks/bench_sampling_fidelity.py and docs/scale.md for
+the scenes where it falls short."""
+
+BOUND_TOLERANCE = 1e-9
+"""Relative slack of the end-of-step check: a step chosen as ``lambda / speed`` at constant speed
+recomputes to ``lambda`` within a few rounding units, which must not count as an overshoot."""
 
 
 @dataclass(frozen=True)
@@ -41,8 +55,10 @@ class SamplingConfig:
     max_log_change : float or None
         Optional brightness rule, log units ``> 0``: the largest predicted
         ``|Delta log I|`` of a pixel between two render times.
-    min_rate : float
-        Hz, ``> 0``: at least this many samples per second.
+    min_rate : float or None
+        Hz, ``> 0``: at least this many samples per second. None (the
+        default): no floor, the motion and brightness rules decide alone (a
+        static scene is rendered at its two ends only).
     max_rate : float
         Hz, ``>= min_rate``: at most this many samples per second; it wins
         over the other rules.
@@ -50,20 +66,20 @@ class SamplingConfig:
 
     max_displacement: float = DEFAULT_MAX_DISPLACEMENT
     max_log_change: float | None = None
-    min_rate: float = 1000.0
+    min_rate: float | None = None
     max_rate: float = 1e6
 
     def __post_init__(self) -> None:
         for name in ("max_displacement", "max_log_change", "min_rate", "max_rate"):
             value = getattr(self, name)
-            if value is None and name == "max_log_change":
+            if value is None and name in ("max_log_change", "min_rate"):
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise TypeError(f"SamplingConfig.{name} must be a real number, got {value!r}")
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"SamplingConfig.{name} must be a finite number > 0, got {value!r}")
             object.__setattr__(self, name, float(value))
-        if self.max_rate < self.min_rate:
+        if self.min_rate is not None and self.max_rate < self.min_rate:
             raise ValueError(
                 f"SamplingConfig.max_rate must be >= min_rate={self.min_rate!r}, got {self.max_rate!r}"
             )
@@ -95,7 +111,7 @@ def next_sample_time(
     float
         ``min(t_end, t + step)`` with ``step = min(lambda / max_speed,
         max_log_change / max_log_rate, 1 / min_rate)``, raised to at least
-        ``1 / max_rate``. Rules whose rate is 0 impose nothing.
+        ``1 / max_rate``. Rules whose rate is 0 (or that are off) impose nothing.
     """
     t, t_end = _check_interval(t, t_end)
     step = _step(_check_rate(max_speed, "max_speed"), _check_rate(max_log_rate, "max_log_rate"), config)
@@ -108,14 +124,16 @@ def next_sample_time_checked(
     max_speed_at: Callable[[float], float],
     config: SamplingConfig,
     max_log_rate: float = 0.0,
+    speed_bound: Callable[[float, float], float] | None = None,
 ) -> float:
-    """Like :func:`next_sample_time`, also checking the speed at the end of the step.
+    """Like :func:`next_sample_time`, also checking the speed over the step.
 
     Starts from ``next_sample_time(t, t_end, max_speed_at(t), max_log_rate,
-    config)`` and halves the step while ``max_speed_at(t_next) * step >
-    lambda``, but not below ``1 / max_rate``. If the largest speed over the
-    step is reached at one of its ends, no pixel moves more than ``lambda``
-    (unless the ``max_rate`` cap wins).
+    config)`` and halves the step while ``bound * step > lambda * (1 +
+    BOUND_TOLERANCE)``, but not below ``1 / max_rate``; ``bound`` is
+    ``speed_bound(t, t_next)``, or ``max_speed_at(t_next)`` without it. If
+    ``bound`` is at least the largest speed over the step, no pixel moves
+    more than ``lambda`` (unless the ``max_rate`` cap wins).
 
     Parameters
     ----------
@@ -128,6 +146,9 @@ def next_sample_time_checked(
         The rules.
     max_log_rate : float
         As in :func:`next_sample_time`.
+    speed_bound : callable, optional
+        ``speed_bound(t0, t1)``: a bound in px/s on the image speed over
+        ``[t0, t1]``, e.g. :meth:`tsmsim.render.Renderer.speed_bound`.
 
     Returns
     -------
@@ -136,14 +157,43 @@ def next_sample_time_checked(
     """
     t, t_end = _check_interval(t, t_end)
     rate = _check_rate(max_log_rate, "max_log_rate")
-    t_next = min(t_end, t + _step(_check_rate(max_speed_at(t), "max_speed_at(t)"), rate, config))
+    # The bound is checked on the step as chosen, not on t_next - t: that difference is off by a
+    # rounding unit of t, which at t = 32 s is a few 1e-9 of a microsecond step.
+    step = _step(_check_rate(max_speed_at(t), "max_speed_at(t)"), rate, config)
+    if t + step >= t_end:
+        step = t_end - t
     min_step = 1.0 / config.max_rate
+    allowed = config.max_displacement * (1.0 + BOUND_TOLERANCE)
     while True:
-        step = t_next - t
-        speed_end = _check_rate(max_speed_at(t_next), f"max_speed_at({t_next!r})")
-        if speed_end * step <= config.max_displacement or step / 2 < min_step:
+        t_next = t_end if step == t_end - t else t + step
+        if speed_bound is None:
+            bound = _check_rate(max_speed_at(t_next), f"max_speed_at({t_next!r})")
+        else:
+            bound = _check_rate(speed_bound(t, t_next), f"speed_bound({t!r}, {t_next!r})")
+        if bound * step <= allowed or step / 2 < min_step:
             return t_next
-        t_next = t + step / 2
+        step = step / 2
+
+
+def longest_step(max_speed_at: Callable[[float], float], t0: float, t1: float, config: SamplingConfig,
+                 sample_period: float = 1e-3) -> float:
+    """The longest gap between two renders the sampler can leave inside ``[t0, t1]``, seconds.
+
+    The step taken at ``t`` is at most ``lambda / max_speed_at(t)`` (and
+    ``1 / min_rate`` with a floor), so the longest is set by the slowest
+    moment: ``lambda / min(max_speed_at)`` over ``t0, t0 + sample_period,
+    ..., t1``, capped at ``t1 - t0`` (a scene that stands still somewhere may
+    be rendered only at the window's ends). Ground truth that must look back
+    to the render before an event (:func:`tsmsim.groundtruth.event_flow_truth`'s
+    ``render_interval``) uses it.
+    """
+    t0, t1 = _check_interval(t0, t1)
+    n = int(np.ceil((t1 - t0) / sample_period)) + 1
+    slowest = min(_check_rate(max_speed_at(float(t)), "max_speed_at") for t in np.linspace(t0, t1, n))
+    step = t1 - t0 if config.min_rate is None else min(t1 - t0, 1.0 / config.min_rate)
+    if slowest > 0:
+        step = min(step, config.max_displacement / slowest)
+    return min(t1 - t0, max(step, 1.0 / config.max_rate))
 
 
 def max_log_rate(log_prev: np.ndarray, log_now: np.ndarray, dt: float) -> float:
@@ -170,7 +220,7 @@ def max_log_rate(log_prev: np.ndarray, log_now: np.ndarray, dt: float) -> float:
 
 
 def _step(max_speed: float, max_log_rate: float, config: SamplingConfig) -> float:
-    step = 1.0 / config.min_rate
+    step = np.inf if config.min_rate is None else 1.0 / config.min_rate
     if max_speed > 0:
         step = min(step, config.max_displacement / max_speed)
     if config.max_log_change is not None and max_log_rate > 0:

@@ -99,18 +99,29 @@ class ThresholdCrossings:
     on, off : (H, W) int64
         Number of ON (+1, rising) and OFF (-1, falling) events of each pixel.
     reference : (H, W) float64
-        Each pixel's reference level after the last sample, log units (pass it
-        as ``reference`` to continue with the next run of samples, starting
-        from the last sample of this one).
+        Each pixel's reference level after the last sample, log units
+        (``L0 + n_on * C+ - n_off * C-`` less the leak drift since the reset).
     last_event_time : (H, W) float64
-        Time in seconds of each pixel's last emitted event, ``-inf`` if none
-        (pass it on as ``last_event_time`` to continue).
+        Time in seconds of each pixel's last emitted event, ``-inf`` if none.
+    reset_level : (H, W) float64
+        The reference at the last reset, ``L0``, log units.
+    crossings_on, crossings_off : (H, W) int64
+        ON and OFF crossings since that reset (emitted or refractory).
+    reset_time : float
+        Time of that reset in seconds.
+
+    Pass the whole object as ``continue_from`` to continue with the next run
+    of samples, starting from the last sample of this one.
     """
 
     on: np.ndarray
     off: np.ndarray
     reference: np.ndarray
     last_event_time: np.ndarray
+    reset_level: np.ndarray
+    crossings_on: np.ndarray
+    crossings_off: np.ndarray
+    reset_time: float
 
     @property
     def total(self) -> int:
@@ -127,7 +138,7 @@ def threshold_crossings(
     reference=None,
     refractory: float = 0.0,
     leak_rate: float = 0.0,
-    last_event_time=None,
+    continue_from: ThresholdCrossings | None = None,
 ) -> ThresholdCrossings:
     """Events per pixel and polarity that the ESIM threshold rule gives for these samples.
 
@@ -141,23 +152,26 @@ def threshold_crossings(
     time it reaches ``ref - C-``, moving ``ref`` down by ``C-``. A constant
     interval emits nothing. Each event has the interpolated crossing time,
     kept in ``(t_k, t_{k+1}]``. So the reference tracks the log intensity
-    and one large change gives several events.
+    and one large change gives several events. The reference is never
+    accumulated: it is ``L0 + n_on * C+ - n_off * C-`` from the reset level
+    ``L0`` and the counts of crossings since, so a log intensity that
+    returns exactly to a level reaches it again.
 
     - Refractory period: a crossing less than ``refractory`` seconds after
       the pixel's previous *emitted* event (either polarity) is not
       emitted, but still moves the reference.
-    - Leak: over each interval the reference drifts down by
-      ``C+ * leak_rate * (t_{k+1} - t_k)`` (handled as the log intensity
-      ending that much higher against a fixed reference), giving ON events
-      on a static scene.
+    - Leak: the reference drifts down by ``C+ * leak_rate * (t - t_reset)``
+      (handled as the log intensity that much higher against a fixed
+      reference), giving ON events on a static scene.
 
     The arithmetic is that of ``PixelModel``, operation for operation in
-    float64 (levels by repeated addition of the threshold, the crossing time
-    ``t_k + (level - L[k]) * (t_{k+1} - t_k) / (L[k+1] - L[k])``), so the
-    counts equal tsmsim's exactly, ties included. Another simulator that
-    computes levels as ``ref0 + n * C`` may differ by one event where a
-    level falls within rounding of a sample; only the refractory rule
-    depends on crossing times.
+    float64 (levels ``L0 + ((n_on - n_off) * C+ + n_off * (C+ - C-))``, the
+    crossing time ``t_k + (level - L[k]) * (t_{k+1} - t_k) / (L[k+1] -
+    L[k])``), so the counts equal tsmsim's exactly, ties included. Another
+    simulator that adds the threshold to its reference step by step may
+    lose a crossing where the log intensity returns to a level it left
+    (rounding builds up); only the refractory rule depends on crossing
+    times.
 
     Parameters
     ----------
@@ -173,15 +187,15 @@ def threshold_crossings(
         model threshold mismatch (for tsmsim, ``PixelModel.threshold_pos``
         and ``threshold_neg`` of a model built with the run's seed).
     reference : (H, W) array, optional
-        Reference levels at ``times[0]``, log units; default ``L[0]`` (a
-        sensor reset at the first sample).
+        Reference levels of a reset at ``times[0]``, log units; default
+        ``L[0]``. Not with ``continue_from``.
     refractory : float
         Refractory period in seconds, ``>= 0``.
     leak_rate : float
         Hz, ``>= 0``.
-    last_event_time : (H, W) array, optional
-        Time of each pixel's last event before ``times[0]``, seconds
-        (``-inf`` for none, the default).
+    continue_from : ThresholdCrossings, optional
+        The result of the previous run of samples, whose last sample is
+        ``times[0]``: its reset, counts and last event times carry on.
 
     Returns
     -------
@@ -199,38 +213,51 @@ def threshold_crossings(
     c_neg = _thresholds(contrast_neg, "contrast_neg", shape)
     refractory = _non_negative(refractory, "refractory", "seconds")
     leak_rate = _non_negative(leak_rate, "leak_rate", "Hz")
-    if reference is None:
-        ref = log_values[0].astype(np.float64).ravel()
+    if continue_from is not None:
+        if reference is not None:
+            raise ValueError("give reference (a reset at times[0]) or continue_from (no reset), not both")
+        base = _state_map(continue_from.reset_level, "continue_from.reset_level", shape)
+        n_on = _state_map(continue_from.crossings_on, "continue_from.crossings_on", shape).astype(np.int64)
+        n_off = _state_map(continue_from.crossings_off, "continue_from.crossings_off", shape).astype(np.int64)
+        t_last = _state_map(continue_from.last_event_time, "continue_from.last_event_time", shape)
+        t_reset = float(continue_from.reset_time)
     else:
-        ref = _state_map(reference, "reference", shape)
-        _require_finite(ref, "reference")
-    if last_event_time is None:
+        base = log_values[0].astype(np.float64).ravel() if reference is None else _state_map(reference, "reference",
+                                                                                            shape)
+        _require_finite(base, "reference")
+        n_on = np.zeros(height * width, np.int64)
+        n_off = np.zeros(height * width, np.int64)
         t_last = np.full(height * width, -np.inf)
-    else:
-        t_last = _state_map(last_event_time, "last_event_time", shape)
-        if np.isnan(t_last).any() or (t_last == np.inf).any():
-            raise ValueError("last_event_time must hold times in seconds or -inf, got NaN or +inf")
+        t_reset = float(sample_times[0])
     c_pos, c_neg = c_pos.ravel(), c_neg.ravel()
     on = np.zeros(height * width, np.int64)
     off = np.zeros(height * width, np.int64)
     values = log_values.reshape(n_samples, -1)
     for k in range(n_samples - 1):  # one vectorised pass per sample interval
         t_prev, t_now = float(sample_times[k]), float(sample_times[k + 1])
-        drift = c_pos * (leak_rate * (t_now - t_prev))
-        l0 = values[k].astype(np.float64)
-        l1 = values[k + 1].astype(np.float64) + drift
+        l0 = values[k].astype(np.float64) + c_pos * (leak_rate * (t_prev - t_reset))
+        l1 = values[k + 1].astype(np.float64) + c_pos * (leak_rate * (t_now - t_reset))
         rising = l1 > l0
         direction = np.where(rising, 1.0, -1.0)
-        step = np.where(rising, c_pos, -c_neg)
-        level = ref + step
+        level = _level(base, n_on + rising, n_off + ~rising, c_pos, c_neg)
         active = np.flatnonzero((l1 != l0) & ((level - l1) * direction <= 0))
         if active.size:
-            _cross_interval(active, l0, l1, ref, t_last, step, direction, t_prev, t_now, refractory, on, off)
-        ref -= drift
-    return ThresholdCrossings(on.reshape(shape), off.reshape(shape), ref.reshape(shape), t_last.reshape(shape))
+            _cross_interval(active, l0, l1, base, n_on, n_off, c_pos, c_neg, t_last, rising, t_prev, t_now,
+                            refractory, on, off)
+    t_end = float(sample_times[-1])
+    reference_now = _level(base, n_on, n_off, c_pos, c_neg) - c_pos * (leak_rate * (t_end - t_reset))
+    return ThresholdCrossings(on.reshape(shape), off.reshape(shape), reference_now.reshape(shape),
+                              t_last.reshape(shape), base.reshape(shape), n_on.reshape(shape),
+                              n_off.reshape(shape), t_reset)
 
 
-def _cross_interval(active, l0, l1, ref, t_last, step, direction, t_prev, t_now, refractory, on, off) -> None:
+def _level(base, n_on, n_off, c_pos, c_neg):
+    """``L0 + n_on * C+ - n_off * C-`` written as the pixel model writes it (one rounding when C+ == C-)."""
+    return base + ((n_on - n_off) * c_pos + n_off * (c_pos - c_neg))
+
+
+def _cross_interval(active, l0, l1, base, n_on, n_off, c_pos, c_neg, t_last, rising, t_prev, t_now, refractory,
+                    on, off) -> None:
     """Walk the crossings of the ``active`` pixels over one interval, all pixels at once, updating in place.
 
     Each loop turn takes every still-crossing pixel one level further, so
@@ -238,25 +265,28 @@ def _cross_interval(active, l0, l1, ref, t_last, step, direction, t_prev, t_now,
     pixel in the interval.
     """
     t_first = np.nextafter(t_prev, np.inf)
-    l0a, l1a, stepa, dira = l0[active], l1[active], step[active], direction[active]
-    refa, t_lasta = ref[active], t_last[active]
+    l0a, l1a, risa = l0[active], l1[active], rising[active]
+    basea, ona, offa, cpa, cna = base[active], n_on[active], n_off[active], c_pos[active], c_neg[active]
+    dira = np.where(risa, 1.0, -1.0)
+    t_lasta = t_last[active]
     time_per_log = (t_now - t_prev) / (l1a - l0a)
     emitted = np.zeros(active.size, np.int64)
     alive = np.ones(active.size, bool)
     while alive.any():
-        level = refa + stepa
+        level = _level(basea, ona + risa, offa + ~risa, cpa, cna)
         crossed = alive & ((level - l1a) * dira <= 0)
         crossing_t = np.minimum(np.maximum(t_prev + (level - l0a) * time_per_log, t_first), t_now)
         keep = crossed & (crossing_t - t_lasta >= refractory)
         emitted += keep
         t_lasta = np.where(keep, crossing_t, t_lasta)
-        refa = np.where(crossed, level, refa)
+        ona = ona + (crossed & risa)
+        offa = offa + (crossed & ~risa)
         alive = crossed
-    ref[active] = refa
+    n_on[active] = ona
+    n_off[active] = offa
     t_last[active] = t_lasta
-    rising = dira > 0
-    on[active[rising]] += emitted[rising]
-    off[active[~rising]] += emitted[~rising]
+    on[active[risa]] += emitted[risa]
+    off[active[~risa]] += emitted[~risa]
 
 
 def event_counts(events, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
