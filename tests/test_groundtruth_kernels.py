@@ -140,7 +140,10 @@ def test_event_flow_truth_matches_the_reference(renderer, t, fired, seed, with_l
     if with_latest:
         rng = np.random.default_rng(seed)
         latest = np.where(rng.random(renderer.shape) < fired, rng.uniform(t - tau, t + dt, renderer.shape), np.nan)
-    assert_flow_matches(gt.event_flow_truth(renderer, t, tau, dt, latest),
+    # The reference's render interval is fixed (1 ms, the sampler's old floor); the library's default
+    # comes from the motion (tsmsim.sensor.longest_step): compare the two at the same interval.
+    interval = reference.RENDER_INTERVAL
+    assert_flow_matches(gt.event_flow_truth(renderer, t, tau, dt, latest, render_interval=interval),
                         reference.event_flow_truth(renderer, t, tau, dt, latest))
 
 
