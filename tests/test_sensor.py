@@ -19,17 +19,25 @@ def reference_crossings(knot_times, knot_values, c_pos, c_neg):
     A plain Python walk over the few crossings: the reference starts at the
     first knot; on each segment, every level ``ref + C+`` (rising) or
     ``ref - C-`` (falling) that the segment reaches gives one event at the
-    time the line reaches it, and becomes the reference.
+    time the line reaches it, and becomes the reference. Levels are the
+    model's, ``L0 + n_on * C+ - n_off * C-`` written as it writes them, so a
+    knot exactly on a level (within rounding of the exact one) is decided
+    the same way; tests/test_pixel_model_levels.py checks exact ties with
+    exact arithmetic.
     """
-    ref = knot_values[0]
+    base, n_on, n_off = knot_values[0], 0, 0
+
+    def level(on, off):
+        return base + ((on - off) * c_pos + off * (c_pos - c_neg))
+
     events = []
     for (t0, l0), (t1, l1) in zip(zip(knot_times, knot_values), zip(knot_times[1:], knot_values[1:])):
-        while l1 > l0 and ref + c_pos <= l1:
-            ref += c_pos
-            events.append((t0 + (ref - l0) / (l1 - l0) * (t1 - t0), 1))
-        while l1 < l0 and ref - c_neg >= l1:
-            ref -= c_neg
-            events.append((t0 + (ref - l0) / (l1 - l0) * (t1 - t0), -1))
+        while l1 > l0 and level(n_on + 1, n_off) <= l1:
+            n_on += 1
+            events.append((t0 + (level(n_on, n_off) - l0) / (l1 - l0) * (t1 - t0), 1))
+        while l1 < l0 and level(n_on, n_off + 1) >= l1:
+            n_off += 1
+            events.append((t0 + (level(n_on, n_off) - l0) / (l1 - l0) * (t1 - t0), -1))
     return events
 
 
@@ -114,6 +122,8 @@ def test_counts_and_times_equal_analytic_crossings(ramps):
     for k in range(len(knot_times) - 1):
         t0, t1 = knot_times[k], knot_times[k + 1]
         for fraction in sorted(set(extra[k])):
+            if not times[-1] < t0 + fraction * (t1 - t0) < t1:
+                continue  # two fractions a rounding unit apart give the same time: one sample
             times.append(t0 + fraction * (t1 - t0))
             columns.append(knot_values[:, k] + fraction * (knot_values[:, k + 1] - knot_values[:, k]))
         times.append(t1)
