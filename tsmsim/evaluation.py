@@ -117,12 +117,12 @@ def ground_truth_displacement(gt, window: Window) -> FlowTruth:
 def _truth_of(events_path: str | os.PathLike) -> Callable[[Window, Events], FlowTruth]:
     """``truth(window, events)`` for the file: its scene (rendered once) or its stored ground truth (read once)."""
     from tsmsim.groundtruth import event_flow_truth
-    from tsmsim.render.planar import PlanarRenderer
+    from tsmsim.render import make_renderer
     from tsmsim.stored import stored_scene
 
     scene = stored_scene(events_path)
     if scene is not None:
-        renderer = PlanarRenderer(scene)
+        renderer = make_renderer(scene)
 
         def from_scene(window: Window, events: Events) -> FlowTruth:
             latest = events.latest_times(window.start, window.end)

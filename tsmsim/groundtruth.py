@@ -251,7 +251,7 @@ RENDER_INTERVAL_SAMPLES = 12
 """Speed samples over the window from which :func:`event_flow_truth` derives its default ``render_interval``."""
 
 
-def event_flow_truth(renderer: PlanarRenderer, t0: float, tau: float, dt: float,
+def event_flow_truth(renderer: Renderer, t0: float, tau: float, dt: float,
                      latest: np.ndarray | None = None, *,
                      render_interval: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Displacement over ``(t0, t0 + dt)`` of what fired the events of the window.
@@ -283,12 +283,15 @@ def event_flow_truth(renderer: PlanarRenderer, t0: float, tau: float, dt: float,
     Where the chosen layer is the one visible at ``t0`` the result is
     :func:`displacement_between`'s, mask included.
 
-    Planar renderers only (a :class:`~tsmsim.render.planar.PlanarRenderer`):
-    it needs the layers, their coverage at any time and their motion models;
-    any other renderer raises a TypeError.
+    Computed here for a :class:`~tsmsim.render.planar.PlanarRenderer` (it
+    needs the layers, their coverage at any time and their motion models);
+    another renderer that has its own ``event_flow_truth(t0, tau, dt, latest,
+    render_interval=...)`` method is asked for it; any other raises a TypeError.
 
     Returns ``(displacement (H, W, 2) float32 px, mask (H, W) bool)``.
     """
+    if not isinstance(renderer, PlanarRenderer) and hasattr(renderer, "event_flow_truth"):
+        return renderer.event_flow_truth(t0, tau, dt, latest, render_interval=render_interval)
     renderer = _planar(renderer, "event_flow_truth")
     if not (tau > 0 and dt > 0):
         raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")

@@ -26,7 +26,7 @@ import numpy as np
 from tsmsim.events import Events
 from tsmsim.groundtruth import GroundTruth, compute_ground_truth
 from tsmsim.render.base import Renderer
-from tsmsim.render.planar import PlanarRenderer
+from tsmsim.render import make_renderer
 from tsmsim.scene.scene import Scene
 from tsmsim.sensor import (
     PixelModel,
@@ -109,14 +109,14 @@ def simulate_chunks(
     render_times : list, optional
         If given, every render time is appended to it.
     renderer : Renderer, optional
-        What renders ``scene`` (default: a :class:`PlanarRenderer` with
-        ``supersampling``).
+        What renders ``scene`` (default: the scene's own,
+        :func:`tsmsim.render.make_renderer` with ``supersampling``).
     stage_seconds : dict, optional
         Wall seconds of the stages ``"render"``, ``"speed"`` and
         ``"pixel_model"`` (see :data:`STAGES`) are added to it.
     """
     t0, t1 = _window(scene, t_start, t_end)
-    renderer = PlanarRenderer(scene, supersampling) if renderer is None else renderer
+    renderer = make_renderer(scene, supersampling) if renderer is None else renderer
     timer = _StageTimer(stage_seconds)
     h, w = scene.shape
     model = PixelModel(height=h, width=w, config=sensor, seed=seed)
@@ -209,7 +209,7 @@ def simulate(
     h, w = scene.shape
     default_times, default_intervals = default_ground_truth_times(t0, t1)
     gt = compute_ground_truth(
-        PlanarRenderer(scene, supersampling),
+        make_renderer(scene, supersampling),
         default_times if gt_times is None else gt_times,
         default_intervals if gt_intervals is None else gt_intervals,
     )
@@ -318,7 +318,7 @@ def simulate_to_file(
     stages: dict[str, float] = dict.fromkeys(STAGES, 0.0)
     timer = _StageTimer(stages)
     started = time.perf_counter()
-    renderer = PlanarRenderer(scene, supersampling)
+    renderer = make_renderer(scene, supersampling)
     with EventFileWriter(path, width=scene.camera.width, height=scene.camera.height,
                          scene_toml=None if events_only else scene.source,
                          metadata=None if events_only else metadata) as writer:

@@ -38,9 +38,9 @@ def event_frame(events: Events, t_start: float, t_end: float) -> np.ndarray:
 
 def intensity_strip(scene, times, supersampling: int = 1) -> np.ndarray:
     """The scene rendered at each of ``times``, side by side, as grey RGB."""
-    from tsmsim.render.planar import PlanarRenderer
+    from tsmsim.render import make_renderer
 
-    renderer = PlanarRenderer(scene, supersampling)
+    renderer = make_renderer(scene, supersampling)
     frames = [np.clip(renderer.render(float(t)), 0, 1) for t in times]
     grey = (255 * np.hstack(frames)).astype(np.uint8)
     return np.repeat(grey[..., None], 3, axis=2)

@@ -22,7 +22,7 @@ import numpy as np
 from estimator import Window, background_activity_mask, event_mask
 from tsmsim.events import Events
 from tsmsim.groundtruth import event_flow_truth
-from tsmsim.render.planar import PlanarRenderer
+from tsmsim.render import make_renderer
 from tsmsim.scene import Scene, load_scene
 from tsmsim.sensor import SensorConfig
 from tsmsim.simulate import simulate_chunks
@@ -129,7 +129,7 @@ def simulate_events(scene: Scene, sensor: SensorConfig, *, seed: int, t_end: flo
 
 def _truth(scene: Scene, signal: Events, window: Window) -> tuple[np.ndarray, np.ndarray]:
     latest = signal.latest_times(window.start, window.end)
-    truth, valid = event_flow_truth(PlanarRenderer(scene), window.t0, window.tau, window.dt, latest)
+    truth, valid = event_flow_truth(make_renderer(scene), window.t0, window.tau, window.dt, latest)
     mask = valid & event_mask(signal, signal.shape, t_start=window.start, t_end=window.end)
     return truth.astype(np.float64), mask
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from estimator import DENSE_METHODS, Window, available_losses, estimate_flow, evaluate_flow
 from tsmsim.experiments.cases import DEFAULT_T0, AccuracyCase, NoiseSetting, simulate_cases
-from tsmsim.render.planar import PlanarRenderer
+from tsmsim.render import make_renderer
 from tsmsim.scene import Scene, load_scene
 
 __all__ = [
@@ -196,7 +196,7 @@ def frame_tvl1_flow(scene: Scene, window: Window) -> np.ndarray:
     """
     from skimage.registration import optical_flow_tvl1  # imported here: only this reference needs it
 
-    renderer = PlanarRenderer(scene)
+    renderer = make_renderer(scene)
     first, second = renderer.render(window.t0), renderer.render(window.t0 + window.dt)
     rows, cols = optical_flow_tvl1(first, second)  # second(x + flow(x)) ~ first(x)
     return np.stack([cols, rows], axis=-1).astype(np.float64)

@@ -42,7 +42,7 @@ from estimator import Window, event_mask
 from estimator.metrics import average_endpoint_error
 from tsmsim.events import Events
 from tsmsim.groundtruth import event_flow_truth
-from tsmsim.render.planar import PlanarRenderer
+from tsmsim.render import make_renderer
 from tsmsim.scene import scene_from_dict
 from tsmsim.simulate import simulate_chunks
 
@@ -368,7 +368,7 @@ def _simulate(case: CheckCase, window: Window, shape: tuple[int, int]) -> _Simul
     chunks = simulate_chunks(scene, t_start=window.start - SIMULATION_LEAD, t_end=window.t0 + 2 * window.dt, seed=0)
     events = Events.concatenate(list(chunks), width=shape[1], height=shape[0])
     latest = events.latest_times(window.start, window.end)
-    _, valid = event_flow_truth(PlanarRenderer(scene), window.t0, window.tau, window.dt, latest)
+    _, valid = event_flow_truth(make_renderer(scene), window.t0, window.tau, window.dt, latest)
     mask = valid & event_mask(events, shape, t_start=window.start, t_end=window.end)
     truth = np.broadcast_to(np.array(case.flow, dtype=np.float64), (*shape, 2))
     return _Simulated(case, events, truth, mask)

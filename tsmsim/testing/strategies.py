@@ -676,7 +676,7 @@ def simulate_window(scene: dict | Scene, window: Window = DEFAULT_WINDOW, *, sen
     import numba
 
     from tsmsim.groundtruth import event_flow_truth
-    from tsmsim.render.planar import PlanarRenderer
+    from tsmsim.render import make_renderer
     from tsmsim.simulate import simulate_chunks
 
     built = scene if isinstance(scene, Scene) else scene_from_dict(scene, source="<drawn scene>")
@@ -692,7 +692,7 @@ def simulate_window(scene: dict | Scene, window: Window = DEFAULT_WINDOW, *, sen
         numba.set_num_threads(threads)
     simulated = Events.concatenate(chunks, width=w, height=h)
     latest = simulated.latest_times(window.start, window.end)
-    flow, valid = event_flow_truth(PlanarRenderer(built), window.t0, window.tau, window.dt, latest)
+    flow, valid = event_flow_truth(make_renderer(built), window.t0, window.tau, window.dt, latest)
     mask = valid & event_mask(simulated, (h, w), t_start=window.start, t_end=window.end)
     return SimulatedWindow(scene, window, simulated, flow.astype(np.float64), mask, sensor, seed)
 
