@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out/demo
 
-.PHONY: demo test test-thorough bench clean
+.PHONY: demo test test-slow test-thorough bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,7 +21,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-## test-thorough: many more hypothesis examples
+## test-slow: only the slow end-to-end tests (marked thorough) that `make test` leaves out
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m thorough
+
+## test-thorough: every test, with many more hypothesis examples
 test-thorough: $(STAMP)
 	TSMSIM_HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest -q
 

@@ -14,7 +14,8 @@ from tsmsim.experiments.accuracy import DEFAULT_T0, accuracy_rows, format_rows, 
 TRUE_FLOW = {"rectangle": (2.0, -1.0), "checkerboard": (1.0, 0.0)}
 
 
-@pytest.fixture(scope="module", params=sorted(TRUE_FLOW))
+# The checkerboard case costs about a minute in all: it runs with the slow tests (make test-slow).
+@pytest.fixture(scope="module", params=[pytest.param("checkerboard", marks=pytest.mark.thorough), "rectangle"])
 def case(request):
     return simulate_case(request.param)
 
@@ -59,7 +60,7 @@ def test_window_outside_the_scene_is_named():
 
 
 def test_accuracy_table_reports_outliers_at_both_thresholds(case):
-    rows = accuracy_rows(case)
+    rows = accuracy_rows(case, methods=("surface_matching", "variance"))
     assert {(r.method, r.solver) for r in rows} == {(m, s) for m in ("surface_matching", "variance")
                                                     for s in ("global", "dense")}
     table = format_rows(rows)

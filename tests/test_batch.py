@@ -277,6 +277,7 @@ def test_resuming_redoes_only_the_missing_damaged_and_half_written_runs(tiny, tm
     assert {r["sha256"] for r in read_manifest(folder).values()} == set(reference.values())
 
 
+@pytest.mark.thorough
 def test_a_batch_killed_mid_run_finishes_with_the_bytes_of_a_clean_run(tmp_path):
     path = write_sweep(tmp_path, LONG)
     folder = tmp_path / "killed"
@@ -320,6 +321,7 @@ def read_manifest_quietly(folder: Path) -> dict:
     return read_manifest(folder) if folder.is_dir() else {}
 
 
+@pytest.mark.thorough
 def test_a_dask_cluster_writes_the_same_bytes(tiny, tmp_path, capsys):
     path, _, reference = tiny
     # With Dask's defaults (its sampling profiler on): the HDF5 writer places its chunks itself.

@@ -298,6 +298,7 @@ def _large_ground_truth_file(path: Path, n_maps: int, shape=(480, 640)) -> Path:
     return path
 
 
+@pytest.mark.thorough
 def test_info_and_preview_read_the_ground_truth_one_map_at_a_time(tmp_path):
     # 600 maps of 640 x 480 (6 s at 100 Hz): 2.9 GB if read whole; 60 s in the thorough profile.
     n_maps = 6000 if os.environ.get("TSMSIM_HYPOTHESIS_PROFILE") == "thorough" else 600

@@ -21,6 +21,7 @@ def real() -> dict[str, object]:
     return {name: read_events(REAL / name) for name in ("dvs.es", "evt2.raw")}
 
 
+@pytest.mark.thorough
 @pytest.mark.parametrize("sample", ["dvs.es", "evt2.raw"])
 def test_both_real_samples_convert_to_every_writable_format_and_back_equal(tmp_path, real, sample, capsys):
     original = real[sample]

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tsmsim.testing.check import DEFAULT_BOUNDS, PROPERTIES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +69,7 @@ def test_the_table_of_laws_gives_the_default_bounds():
         assert compare == (">=" if name == "coverage" else "<="), name
 
 
+@pytest.mark.thorough
 def test_the_pytest_file_passes_with_the_plugins_fixtures(tmp_path):
     # A fresh pytest in a folder of its own: the plugin comes from the entry point, not from this suite.
     _, _, pytest_file = _python_blocks()

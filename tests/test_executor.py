@@ -58,6 +58,7 @@ def test_dask_cluster_gives_the_same_results():
     assert got == [(i, i * i) for i in range(9)]
 
 
+@pytest.mark.thorough
 def test_an_unreachable_scheduler_is_named():
     with pytest.raises(ValueError, match="cannot reach the Dask scheduler at 'tcp://127.0.0.1:1'"):
         list(run_tasks(_square, range(3), scheduler="tcp://127.0.0.1:1"))

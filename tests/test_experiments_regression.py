@@ -237,6 +237,7 @@ def test_the_rerecord_command_names_only_what_differs_from_the_defaults():
     assert "--seed 3" in record_command("b.json", RunSpec(seed=3))
 
 
+@pytest.mark.thorough
 def test_the_committed_catalogue_baseline_holds():
     """The CI gate: the catalogue's baseline, run again, has no metric worse than its tolerance."""
     baseline = read_baseline(CATALOGUE_BASELINE)

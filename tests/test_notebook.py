@@ -32,6 +32,7 @@ def easy():
                              shape=SHAPE)
 
 
+@pytest.mark.thorough
 def test_the_notebook_runs_every_cell_headless_on_a_small_scene_within_a_minute(tmp_path):
     """``marimo export html`` runs every cell as a browser session would and renders every output;
     it fails (status 1) if any cell raises. Ten images: six surfaces, two warped images, two figures.

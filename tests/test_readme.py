@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -18,6 +20,7 @@ def _use_section_blocks(language: str) -> list[str]:
     return _section_blocks("Use", language)
 
 
+@pytest.mark.thorough
 def test_the_use_commands_run_as_written(tmp_path):
     (commands,) = _use_section_blocks("sh")
     for line in commands.strip().splitlines():
@@ -30,6 +33,7 @@ def test_the_use_commands_run_as_written(tmp_path):
     assert "AEE" in done.stdout
 
 
+@pytest.mark.thorough
 def test_the_python_example_runs_as_written():
     (example,) = _use_section_blocks("python")
     done = subprocess.run([sys.executable, "-c", example], cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = (ROOT / "docs" / "tutorial.md").read_text(encoding="utf-8")
 
@@ -22,6 +24,7 @@ def _run_command(line: str, folder: Path) -> subprocess.CompletedProcess:
                           cwd=folder, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.thorough
 def test_the_tutorial_runs_in_order(tmp_path):
     outputs = []
     for language, code in _blocks():

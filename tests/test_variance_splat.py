@@ -236,6 +236,7 @@ def _brick_events(shape, velocity):
     return EventArrays(np.asarray(ev.x, np.int64), np.asarray(ev.y, np.int64), np.asarray(ev.t), np.asarray(ev.p))
 
 
+@pytest.mark.thorough
 def test_bilinear_variance_of_a_brick_photo_puts_v_on_the_axis_and_gaussian_does_not():
     # The brick photograph translating at (0.92, 0.39) px per dt, 128 x 96 px, simulated (pixel model,
     # C = 0.2), window at 50 ms. The grid (step 0.02 px per dt) holds v = 0 and the truth.
