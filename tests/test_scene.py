@@ -6,6 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from tsmsim.render import make_renderer
 from tsmsim.render.planar import render
 from tsmsim.scene import SceneError, available_scenes, catalogue_toml, load_scene, scene_from_dict
 from tsmsim.scene import motion as mo
@@ -33,7 +34,7 @@ def test_catalogue_holds_the_scenes_the_paper_needs():
 @pytest.mark.parametrize("name", available_scenes())
 def test_every_bundled_scene_renders_finite_positive_intensities(name):
     scene = load_scene(name)
-    image = render(scene, scene.duration / 2)
+    image = make_renderer(scene).render(scene.duration / 2)
     assert image.shape == scene.shape
     assert np.all(np.isfinite(image)) and image.min() > 0 and image.max() <= 1
 

@@ -46,10 +46,12 @@ from tsmsim.scene import Scene, available_scenes, load_scene, scene_from_dict
 
 __all__ = [
     "CATALOGUE_ORDER",
+    "MESH_SCENES",
     "OWN_DURATION",
     "SCENE_SETS",
     "catalogue_and_own",
     "catalogue_scenes",
+    "mesh_scenes",
     "own_scene_dicts",
     "own_scenes",
     "scene_set",
@@ -59,8 +61,12 @@ OWN_DURATION = 0.06
 """Duration of every own scene, seconds: the 55 ms of the window ``t0 = 50 ms``, ``dt = 5 ms``, with a margin."""
 
 CATALOGUE_ORDER = ("rectangle", "checkerboard", "checkerboard_blurred", "brick", "grass", "gravel",
-                   "rotation", "zoom", "objects", "speed_change", "tilted_plane")
-"""The catalogue's scenes in the order of the tables: the paper's sequences first, then the others."""
+                   "rotation", "zoom", "objects", "speed_change", "tilted_plane", *("boxes_depth", "rotating_object"))
+"""The catalogue's scenes in the order of the tables: the paper's sequences first, then the others, then
+the mesh scenes (:data:`MESH_SCENES`)."""
+
+MESH_SCENES = ("boxes_depth", "rotating_object")
+"""The catalogue's mesh scenes (3-D objects rendered with pyrender, docs/meshes.md), in table order."""
 
 _DT = 0.005  # s: the px-per-dt speeds of the module notes are px / _DT px/s
 _CAMERA = {"width": 346, "height": 260}
@@ -161,7 +167,13 @@ def catalogue_and_own() -> list[Scene]:
     return catalogue_scenes() + own_scenes()
 
 
-SCENE_SETS = {"catalogue": catalogue_scenes, "own": own_scenes, "catalogue_and_own": catalogue_and_own}
+def mesh_scenes() -> list[Scene]:
+    """The catalogue's mesh scenes, :data:`MESH_SCENES` (also part of :func:`catalogue_scenes`)."""
+    return [load_scene(name) for name in MESH_SCENES]
+
+
+SCENE_SETS = {"catalogue": catalogue_scenes, "own": own_scenes, "catalogue_and_own": catalogue_and_own,
+              "mesh": mesh_scenes}
 """The named scene sets: name -> function returning the list of scenes."""
 
 

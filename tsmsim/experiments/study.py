@@ -92,13 +92,16 @@ _SAMPLES = 9  # times at which a scene's motion is checked to be one constant tr
 
 
 def translates(scene: Scene) -> bool:
-    """Whether every layer of ``scene`` translates at one constant image velocity (at least one moving).
+    """Whether every layer of ``scene`` translates at one constant image velocity (at least one moving); False for
+    a scene with no planar layers (a mesh scene).
 
     Checked at 9 times over the scene's duration on ``M = H'(t) H(t)^-1`` of each layer's homography
     ``H``: its linear part and last row must vanish and its translation column stay the same.
     """
+    if not scene.layers:
+        return False  # a mesh scene: no homographies to read
     velocities = []
-    for layer in (scene.background, *scene.foreground):
+    for layer in scene.layers:
         first = None
         for t in np.linspace(0.0, scene.duration, _SAMPLES):
             m = layer.motion.homography_derivative(t) @ layer.motion.inverse_homography(t)

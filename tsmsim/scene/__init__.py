@@ -1,4 +1,4 @@
-"""Scenes: cameras, layers, textures, motions, the TOML loader and the catalogue."""
+"""Scenes: cameras, layers, textures, motions, mesh objects, the TOML loader and the catalogue."""
 
 from tsmsim.scene.loader import (
     SceneError,
@@ -9,11 +9,15 @@ from tsmsim.scene.loader import (
     scene_from_stored,
     texture_manifest,
 )
+from tsmsim.scene.mesh import MeshObject, MeshScene, MeshShape
 from tsmsim.scene.scene import Camera, Layer, Scene
 
 __all__ = [
     "Camera",
     "Layer",
+    "MeshObject",
+    "MeshScene",
+    "MeshShape",
     "Scene",
     "SceneError",
     "available_scenes",

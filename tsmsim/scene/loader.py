@@ -34,6 +34,7 @@ The catalogue (``scenes/`` of the project) is installed as the package
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -48,6 +49,7 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
+from tsmsim.scene import mesh as msh
 from tsmsim.scene import motion as mo
 from tsmsim.scene import texture as tx
 from tsmsim.scene.scene import BORDER_MODES, MAX_CAMERA_SIDE, Camera, Layer, Scene
@@ -491,8 +493,158 @@ def _layer(t: _Table, camera: Camera, duration: float, find: _Finder, background
     return layer
 
 
+def _pose_trajectory(t: _Table) -> mo.CameraTrajectory:
+    """A pose over time: ``static`` (position, rotation), ``twist`` or ``keyframes`` (as a plane's camera)."""
+    if t.has("kind") and t.data["kind"] == "static":
+        t.get("kind")
+        traj = mo.ConstantTwist(
+            position=tuple(t.vector("position", 3, [0.0, 0.0, 0.0])),
+            rotation=tuple(_rotation_vector(t, t._path("rotation"), t.vector("rotation", 3, [0.0, 0.0, 0.0]))))
+        t.finish()
+        return traj
+    if t.has("kind") and t.data["kind"] not in ("twist", "keyframes"):
+        t.fail(t._path("kind"), "one of static, twist, keyframes", t.data["kind"])
+    return _camera_trajectory(t)
+
+
+def _mesh_file(t: _Table, find: _Finder) -> msh.MeshFile:
+    """A mesh file's path, found (relative to the scene file) and hashed; read by trimesh only to render."""
+    written = t.string("path")
+    candidates, sha256 = find(t.key, written)
+    tried = []
+    for candidate in dict.fromkeys(candidates):
+        try:
+            raw = Path(candidate).read_bytes()
+        except (OSError, ValueError) as err:
+            tried.append(f"{candidate}: {getattr(err, 'strerror', None) or err}")
+            continue
+        digest = hashlib.sha256(raw).hexdigest()
+        if sha256 is not None and digest != sha256:
+            tried.append(f"{candidate}: another content (sha256 {digest})")
+            continue
+        return msh.MeshFile(written, Path(candidate).resolve(), digest)
+    wanted = f" with sha256 {sha256}" if sha256 is not None else ""
+    raise SceneError(f"{t.source}: {t._path('path')}: mesh file {written!r}{wanted} not found; tried: "
+                     f"{'; '.join(tried)}")
+
+
+def _mesh_shape(t: _Table, find: _Finder) -> msh.MeshShape:
+    kind = t.string("kind", choices=msh.SHAPE_KINDS)
+    positive = {"low": 0.0, "low_open": True}
+    if kind == "box":
+        size = t.vector("size", 3)
+        for i, v in enumerate(size):
+            if not v > 0:
+                t.fail(f"{t._path('size')}[{i}]", "a side length > 0 m", v)
+        shape = msh.MeshShape("box", tuple(size))
+    elif kind == "plane":
+        size = t.vector("size", 2)
+        for i, v in enumerate(size):
+            if not v > 0:
+                t.fail(f"{t._path('size')}[{i}]", "a side length > 0 m", v)
+        shape = msh.MeshShape("plane", tuple(size))
+    elif kind == "sphere":
+        shape = msh.MeshShape("sphere", radius=float(t.number("radius", **positive)),
+                              subdivisions=t.number("subdivisions", 3, integer=True, low=0, high=6))
+    else:
+        scale = float(t.number("scale", 1.0, **positive))
+        shape = msh.MeshShape("file", file=_mesh_file(t, find), scale=scale)
+    t.finish()
+    return shape
+
+
+def _mesh_object(t: _Table, find: _Finder) -> msh.MeshObject:
+    shape = _mesh_shape(t.table("shape"), find)
+    texture = _texture(t.table("texture"), find)
+    texel = t.number("texel_size", None, low=0.0, low_open=True)
+    border = t.string("border", "repeat", choices=msh.MESH_BORDERS)
+    trajectory = _pose_trajectory(t.table("pose", {"kind": "static"}))
+    name = t.string("name", "")
+    t.finish()
+    return msh.MeshObject(shape, texture, trajectory, None if texel is None else float(texel), border, name)
+
+
+def _check_mesh_motion(scene: msh.MeshScene) -> None:
+    """Refuse poses that overflow, a camera inside a solid object, or corners moving too fast (see module doc)."""
+    src = scene.name
+    times = np.linspace(0.0, scene.duration, MOTION_CHECK_TIMES)
+    over = f"over the scene's duration (0 .. {scene.duration:g} s)"
+    k = scene.camera.intrinsics
+    h, w = scene.shape
+    keys = ["camera.trajectory", *(f"objects[{i}].pose" for i in range(len(scene.objects)))]
+    with np.errstate(all="ignore"):
+        for t in times:
+            cam, dcam = msh.pose_matrix(scene.trajectory, t), msh.pose_rate(scene.trajectory, t)
+            if not (np.all(np.isfinite(cam)) and np.all(np.isfinite(dcam))):
+                raise SceneError(f"{src}: {keys[0]}: the pose is not finite at t = {t:.6g} s; expected finite "
+                                 f"motion {over}")
+            cinv = np.linalg.inv(cam)
+            for key, obj in zip(keys[1:], scene.objects):
+                pose, rate = msh.pose_matrix(obj.trajectory, t), msh.pose_rate(obj.trajectory, t)
+                if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(rate))):
+                    raise SceneError(f"{src}: {key}: the pose is not finite at t = {t:.6g} s; expected finite "
+                                     f"motion {over}")
+                local = np.linalg.solve(pose, cam[:, 3])[:3]  # the camera centre in the object's frame
+                shape = obj.shape
+                inside = ((shape.kind == "box" and np.all(np.abs(local) < 0.5 * np.asarray(shape.size)))
+                          or (shape.kind == "sphere" and np.linalg.norm(local) < shape.radius))
+                if inside:
+                    raise SceneError(f"{src}: {key}: the camera is inside the {shape.kind} {obj.name!r} at "
+                                     f"t = {t:.6g} s; expected it outside every solid object {over}")
+                if shape.kind in ("box", "plane"):
+                    half = 0.5 * np.array([*shape.size, 0.0][:3])
+                    corners = np.array([[sx, sy, sz, 1.0] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+                    corners[:, :3] *= half
+                    x = corners @ (cinv @ pose).T
+                    dx = corners @ (-cinv @ dcam @ cinv @ pose + cinv @ rate).T
+                    z = x[:, 2]
+                    u, v = k.fx * x[:, 0] / z + k.cx, k.fy * x[:, 1] / z + k.cy
+                    seen = (z > scene.near) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+                    speed = np.hypot(k.fx * (dx[:, 0] - x[:, 0] / z * dx[:, 2]) / z,
+                                     k.fy * (dx[:, 1] - x[:, 1] / z * dx[:, 2]) / z)[seen]
+                    fastest = float(speed.max(initial=0.0))
+                    if not fastest <= MAX_IMAGE_SPEED:
+                        raise SceneError(
+                            f"{src}: {key}: a corner of {obj.name or shape.kind!r} moves at {fastest:.6g} px/s in "
+                            f"the image at t = {t:.6g} s; expected at most {MAX_IMAGE_SPEED:g} px/s {over} "
+                            f"(MAX_IMAGE_SPEED)")
+
+
+def _build_mesh(top: _Table, source: str, find: _Finder, text: str | None, data: Any) -> msh.MeshScene:
+    """A :class:`~tsmsim.scene.mesh.MeshScene` from a table with ``[[objects]]`` (see docs/meshes.md)."""
+    for key in ("background", "foreground"):
+        if top.has(key):
+            top.fail(key, "no layers in a mesh scene (it has [[objects]])", top.get(key))
+    ct = top.table("camera")
+    size = {"integer": True, "low": 1, "high": MAX_CAMERA_SIDE, "high_name": "MAX_CAMERA_SIDE"}
+    camera = Camera(
+        ct.number("width", **size), ct.number("height", **size),
+        ct.number("focal", None, low=0.0, low_open=True), ct.number("cx", None), ct.number("cy", None),
+    )
+    trajectory = _pose_trajectory(ct.table("trajectory", {"kind": "static"}))
+    ct.finish()
+    duration = float(top.number("duration", low=0.0, low_open=True))
+    items = top.get("objects")
+    if not isinstance(items, list) or not items:
+        top.fail("objects", "a non-empty array of tables ([[objects]])", items)
+    objects = tuple(_mesh_object(_Table(item, f"objects[{i}]", source), find) for i, item in enumerate(items))
+    backdrop = float(top.number("backdrop", 0.1, low=0.0, high=tx.MAX_INTENSITY, high_name="MAX_INTENSITY"))
+    near = float(top.number("near", 0.05, low=0.0, low_open=True))
+    far = float(top.number("far", 100.0, low=near, low_open=True))
+    scene = msh.MeshScene(
+        camera, duration, objects=objects, trajectory=trajectory, backdrop=backdrop, near=near, far=far,
+        name=top.string("name", Path(source).stem), description=top.string("description", ""),
+        source=text if text is not None else json.dumps(data, sort_keys=True),
+    )
+    top.finish()
+    _check_mesh_motion(replace(scene, name=source))
+    return scene
+
+
 def _build(data: Any, source: str, find: _Finder, text: str | None) -> Scene:
     top = _Table(data, "", source)
+    if top.has("objects"):
+        return _build_mesh(top, source, find, text, data)
     ct = top.table("camera")
     size = {"integer": True, "low": 1, "high": MAX_CAMERA_SIDE, "high_name": "MAX_CAMERA_SIDE"}
     camera = Camera(
@@ -641,6 +793,16 @@ def texture_manifest(scene: Scene) -> list[dict]:
         scene; ``"absolute"``, the absolute path that was read; ``"sha256"``,
         the hex digest of its bytes. Give it to :func:`scene_from_stored`.
     """
+    if isinstance(scene, msh.MeshScene):
+        entries = []
+        for i, obj in enumerate(scene.objects):
+            if (src := obj.shape.file) is not None:
+                entries.append({"key": f"objects[{i}].shape", "path": src.path, "absolute": str(src.absolute),
+                                "sha256": src.sha256})
+            if (src := obj.texture.source) is not None:
+                entries.append({"key": f"objects[{i}].texture", "path": src.path, "absolute": str(src.absolute),
+                                "sha256": src.sha256})
+        return entries
     keys = ["background", *(f"foreground[{i}]" for i in range(len(scene.foreground)))]
     return [{"key": f"{key}.texture", "path": src.path, "absolute": str(src.absolute), "sha256": src.sha256}
             for key, layer in zip(keys, scene.layers) if (src := layer.texture.source) is not None]
