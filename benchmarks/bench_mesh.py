@@ -1,8 +1,9 @@
-"""Mesh scenes: renders per second at 346 x 260 and end-to-end events per second (pyrender, EGL on the CPU).
+"""Mesh scenes: renders per second at 346 x 260 and end-to-end events per second (OpenGL, EGL on the CPU).
 
 Run: ``NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_mesh.py``. Prints, for each catalogue mesh
-scene, the wall and CPU time per intensity render (one pyrender segmentation pass plus the numba
-texture kernel), per pyrender pass alone, and of :func:`tsmsim.simulate.simulate` over the scene.
+scene, the wall and CPU time per intensity render (one OpenGL id/depth pass plus the numba
+texture kernel), per pass alone (``MeshRenderer._raster``), and of :func:`tsmsim.simulate.simulate`
+over the scene.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def main() -> None:
         r.render(0.0)
         wall, cpu = _timed(lambda i: r.render(times[i] + 1e-7), RENDERS)
         pwall, pcpu = _timed(lambda i: r._raster(times[i] + 2e-7, 1), RENDERS)
-        print(f"{name}: {1 / wall:.0f} renders/s wall ({1 / cpu:.0f} per CPU s); pyrender pass alone "
+        print(f"{name}: {1 / wall:.0f} renders/s wall ({1 / cpu:.0f} per CPU s); pass alone "
               f"{1 / pwall:.0f}/s wall ({1 / pcpu:.0f} per CPU s); {scene.shape[1]} x {scene.shape[0]}")
         wall, cpu = time.perf_counter(), time.process_time()
         result = simulate(scene, SensorConfig(), seed=0)

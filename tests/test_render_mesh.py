@@ -1,4 +1,4 @@
-"""The mesh renderer (pyrender, EGL offscreen): the plane-as-mesh cross-check against a planar layer,
+"""The mesh renderer (OpenGL in pyrender's EGL offscreen context): the plane-as-mesh cross-check against a planar layer,
 flow laws, occlusion masks, determinism. Renders for real: nothing here is skipped."""
 
 import numpy as np
@@ -63,9 +63,10 @@ def test_plane_as_mesh_gives_the_planar_image_depth_and_flow(pair, t):
     # Image: within 0.01 everywhere (a plane filling the frame has no edges); measured max ~1e-4.
     image_gap = np.abs(mesh.render(t) - planar.render(t))
     assert image_gap.max() < 0.01, image_gap.max()
-    # Depth: the depth buffer against the ray-plane intersection, relative (24-bit buffer: ~1e-5).
+    # Depth: the pass's interpolated clip w against the ray-plane intersection, relative (float32:
+    # measured 4e-7; the 24-bit depth buffer read back before gave ~1e-5).
     depth = mesh.depth(t)
-    assert np.abs(depth / _plane_depth(t) - 1.0).max() < 1e-4
+    assert np.abs(depth / _plane_depth(t) - 1.0).max() < 2e-6
     # Velocity: the same px/s where both are defined (all pixels), measured to ~1e-3 px/s.
     vm, mm = velocity_at(mesh, t)
     vp, mp = velocity_at(planar, t)
@@ -192,10 +193,50 @@ def test_event_flow_truth_gives_trailing_edge_pixels_the_box_motion():
     assert np.array_equal(disp[~uncovered], box_disp[~uncovered])
 
 
-def test_max_speed_of_the_quarter_pass_is_close_to_the_full_velocity_map():
-    """The speed grid (every 4 px) sees the fastest surface within the speed's change over a few pixels."""
-    r = make_renderer(_occluder_scene())
-    for t in (0.0, 0.03):
-        vel, _ = r.velocity(t)
-        full = np.hypot(vel[..., 0], vel[..., 1]).max()
-        assert 0.9 * full <= r.max_speed(t) <= 1.1 * full
+def _fastest_seen(r, t):
+    """The largest speed (px/s) of the velocity map at ``t`` over every pixel showing an object."""
+    vel, _ = r.velocity(t)
+    return np.hypot(vel[..., 0], vel[..., 1])[r.raster(t)[1] > 0].max()
+
+
+@pytest.mark.parametrize("name, loose", [("pair", 1.33), ("occluder", 1.25), ("boxes_depth", 1.003),
+                                         ("rotating_object", 1.56)])
+def test_max_speed_bounds_the_velocity_map(name, loose):
+    """The analytic speed is at least the speed of every pixel showing an object (not only clear ones), and
+    within the looseness measured on each scene (9 times over the duration)."""
+    from tsmsim.scene import load_scene
+
+    scene = {"pair": lambda: _pair()[1], "occluder": _occluder_scene}.get(name, lambda: load_scene(name))()
+    r = make_renderer(scene)
+    ratios = [r.max_speed(t) / _fastest_seen(r, t) for t in np.linspace(0.0, scene.duration, 9)]
+    assert 1.0 <= min(ratios) and max(ratios) <= loose, ratios
+
+
+def test_max_speed_ignores_objects_outside_the_view_and_counts_them_once_they_enter():
+    """A fast box behind the camera, or beside the frame, adds nothing; the same box in front is counted."""
+    base = _occluder_scene()
+    fast = ConstantTwist(linear=(50.0, 0.0, 0.0), angular=(0.0, 30.0, 0.0))
+
+    def with_box(position):
+        box = MeshObject(MeshShape("box", (0.2, 0.2, 0.2)), tx.noise(16, 16, seed=3),
+                         ConstantTwist(position=position, linear=fast.linear, angular=fast.angular))
+        return make_renderer(MeshScene(CAMERA, 0.1, objects=(*base.objects, box)))
+
+    alone = make_renderer(base).max_speed(0.0)
+    assert with_box((0.0, 0.0, -1.0)).max_speed(0.0) == alone  # behind the camera
+    assert with_box((5.0, 0.0, 1.0)).max_speed(0.0) == alone  # beside the frame (x / z = 5 > 0.53)
+    seen = with_box((0.0, 0.3, 2.0))
+    assert seen.max_speed(0.0) >= _fastest_seen(seen, 0.0) > 5 * alone
+
+
+def test_static_poses_are_the_trajectory_at_every_time():
+    """Poses of zero twists are evaluated once: the same matrices as the trajectory gives at any time."""
+    from tsmsim.scene.mesh import pose_matrix
+
+    scene = _occluder_scene()
+    r = make_renderer(scene)
+    for t in (0.0, 0.0371, 0.1):
+        cam, objects = r.poses(t)
+        assert np.array_equal(cam, pose_matrix(scene.trajectory, t))
+        for obj, pose in zip(scene.objects, objects):
+            assert np.array_equal(pose, pose_matrix(obj.trajectory, t))

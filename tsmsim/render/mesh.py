@@ -1,9 +1,13 @@
-"""Render mesh scenes with pyrender (offscreen, headless) and give their ground-truth flow.
+"""Render mesh scenes with OpenGL (pyrender's offscreen, headless context) and give their ground-truth flow.
 
-One pyrender pass per time does the rasterisation: a segmentation pass
-(:attr:`pyrender.RenderFlags.SEG`, one flat colour per object, no lighting)
-gives each sample's object and, from the depth buffer, its depth along the
-optical axis. Everything else is numba on those two maps:
+One OpenGL pass per time does the rasterisation, in pyrender's offscreen
+context but with this module's own two-line shader, vertex buffers and one
+framebuffer per size: each sample gets its object's number and its depth
+along the optical axis (the clip ``w``, interpolated perspective-correctly in
+float32, so no depth-buffer linearisation), both read back by one
+``glReadPixels`` (rows top first: the projection maps image rows down the
+window). The depth test is the usual 24-bit buffer. Everything else is numba
+on those two maps:
 
 - **intensity**: each sample is back-projected to a 3-D point, moved into its
   object's frame, mapped to texture coordinates by the object's shape
@@ -22,7 +26,9 @@ optical axis. Everything else is numba on those two maps:
   jump among its four neighbours), the point is in front of the camera at
   ``t1``, lands inside the frame, and at its nearest pixel at ``t1`` the same
   object is seen clearly at a depth within :data:`OCCLUSION_TOLERANCE` (relative)
-  plus the local depth spread (else it is occluded or disoccluded).
+  plus the local depth spread (else it is occluded or disoccluded);
+- **speeds**: :meth:`MeshRenderer.max_speed` is an analytic bound from the
+  geometry, no pass: see :func:`_speed_bound`.
 
 pyrender, PyOpenGL and trimesh are imported only when a :class:`MeshRenderer`
 is made; ``PYOPENGL_PLATFORM`` defaults to ``egl`` (Mesa's EGL renders on the
@@ -33,6 +39,7 @@ from __future__ import annotations
 
 import os
 import threading
+import weakref
 from collections import OrderedDict
 
 import numba
@@ -40,8 +47,9 @@ import numpy as np
 
 from tsmsim.render.planar import _BORDER_CODES, _box_mean, _fold
 from tsmsim.scene.mesh import MeshScene, pose_matrix, pose_rate
+from tsmsim.scene.motion import ConstantTwist
 
-__all__ = ["DEPTH_JUMP", "OCCLUSION_TOLERANCE", "MeshRenderer", "load_pyrender"]
+__all__ = ["DEPTH_JUMP", "OCCLUSION_TOLERANCE", "SPEED_SLACK", "MeshRenderer", "load_pyrender"]
 
 DEPTH_JUMP = 0.05
 """Relative depth step between 4-neighbours above which a pixel lies on a depth edge (masked)."""
@@ -52,12 +60,13 @@ OCCLUSION_TOLERANCE = 0.01
 EVENT_SAMPLE_PERIOD = 0.001
 """Seconds between the renders of :meth:`MeshRenderer.event_flow_truth`."""
 
-SPEED_STRIDE = 4
-"""Pixel spacing of the pass from which :meth:`MeshRenderer.max_speed` takes its speeds: a pass at a
-quarter of the resolution, each sample at the centre of a 4 x 4 block of pixels."""
-
 _PASSES_KEPT = 8
 """Pixel-resolution passes (depth, object) a renderer keeps, by time."""
+
+def _is_static(trajectory) -> bool:
+    """True for a pose that is the same matrix at every time: a :class:`ConstantTwist` with a zero twist."""
+    return type(trajectory) is ConstantTwist and not any(trajectory.linear) and not any(trajectory.angular)
+
 
 _SHAPE_CODES = {"plane": 0, "file": 0, "box": 1, "sphere": 2}
 _INSTALL = ("mesh scenes need trimesh, pyrender 0.1.45 and PyOpenGL 3.1.0 (pip install -e '.[mesh]') and an "
@@ -89,10 +98,10 @@ def load_pyrender():
 
 _VIEWER: list = []
 """The process's one pyrender offscreen renderer (one OpenGL context), shared by every
-:class:`MeshRenderer` and never deleted. One, because a pyrender mesh, once drawn, is bound to the
-context that drew it (a second context refuses it); never deleted, because pyrender 0.1.45's EGL
-``delete`` terminates the EGL display that every context of the process shares. Its viewport is
-set to each pass's size."""
+:class:`MeshRenderer` and never deleted. One, because GL objects (buffers, framebuffers) belong to the
+context that made them; never deleted, because pyrender 0.1.45's EGL
+``delete`` terminates the EGL display that every context of the process shares. Only its context
+is used: the passes draw with this module's own GL objects (:data:`_GL`)."""
 _LOCK = threading.Lock()
 
 
@@ -108,10 +117,88 @@ def _viewer():
     return _VIEWER[0]
 
 
+_VERTEX_SHADER = """#version 330 core
+layout(location = 0) in vec3 position;
+uniform mat4 pvm;
+out float eye_z;
+void main() { gl_Position = pvm * vec4(position, 1.0); eye_z = gl_Position.w; }
+"""
+_FRAGMENT_SHADER = """#version 330 core
+in float eye_z;
+uniform float object;
+layout(location = 0) out vec2 result;
+void main() { result = vec2(eye_z, object); }
+"""
+_GL: dict = {}
+"""GL objects of the shared context: ``"program"`` (the id pass), ``"pvm"``/``"object"`` (its uniform
+locations) and ``(width, height)`` -> framebuffer (an RG32F colour and a 24-bit depth renderbuffer),
+one per pass size, kept (no resizing between sizes)."""
+_DOOMED: list = []
+"""Vertex arrays and buffers of renderers gone, deleted at the next pass (with the context current)."""
+
+
+def _gl_program(gl):
+    """The id pass's shader program and its uniform locations (made on first use; context current)."""
+    if "program" not in _GL:
+        program = gl.glCreateProgram()
+        for kind, text in ((gl.GL_VERTEX_SHADER, _VERTEX_SHADER), (gl.GL_FRAGMENT_SHADER, _FRAGMENT_SHADER)):
+            shader = gl.glCreateShader(kind)
+            gl.glShaderSource(shader, text)
+            gl.glCompileShader(shader)
+            if not gl.glGetShaderiv(shader, gl.GL_COMPILE_STATUS):
+                raise RuntimeError(f"mesh id shader: {gl.glGetShaderInfoLog(shader)!r}")
+            gl.glAttachShader(program, shader)
+        gl.glLinkProgram(program)
+        if not gl.glGetProgramiv(program, gl.GL_LINK_STATUS):
+            raise RuntimeError(f"mesh id program: {gl.glGetProgramInfoLog(program)!r}")
+        _GL["pvm"] = gl.glGetUniformLocation(program, "pvm")
+        _GL["object"] = gl.glGetUniformLocation(program, "object")
+        _GL["program"] = program
+    return _GL["program"]
+
+
+def _gl_framebuffer(gl, width, height):
+    """The framebuffer of one pass size (made on first use; context current)."""
+    key = (int(width), int(height))
+    if key not in _GL:
+        colour, depth = gl.glGenRenderbuffers(2)
+        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, colour)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_RG32F, *key)
+        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, depth)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH_COMPONENT24, *key)
+        fb = gl.glGenFramebuffers(1)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
+        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_COLOR_ATTACHMENT0, gl.GL_RENDERBUFFER, colour)
+        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_DEPTH_ATTACHMENT, gl.GL_RENDERBUFFER, depth)
+        if gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER) != gl.GL_FRAMEBUFFER_COMPLETE:
+            raise RuntimeError(f"mesh pass: an RG32F + DEPTH24 framebuffer of {key} is not complete")
+        _GL[key] = fb
+    return _GL[key]
+
+
+def _doom(vaos, vbos):
+    """Finaliser of a renderer: its vertex arrays and buffers, to delete at the next pass."""
+    _DOOMED.append((vaos, vbos))
+
+
+def _projection(fx, fy, cx, cy, width, height, near, far):
+    """Clip coordinates (4, 4) of camera-frame points (x right, y down, z forward) for a pass of
+    ``width x height`` samples, sample ``(i, j)`` at ``u = fx x / z + cx = i``, ``v = fy y / z + cy = j``.
+
+    Window ``y`` runs down the image (row 0 read back first); clip ``w = z``; NDC depth -1 at
+    ``near`` and +1 at ``far`` (m)."""
+    p = np.zeros((4, 4))
+    p[0, 0], p[0, 2] = 2.0 * fx / width, 2.0 * (cx + 0.5) / width - 1.0
+    p[1, 1], p[1, 2] = 2.0 * fy / height, 2.0 * (cy + 0.5) / height - 1.0
+    p[2, 2], p[2, 3] = (far + near) / (far - near), -2.0 * far * near / (far - near)
+    p[3, 2] = 1.0
+    return p
+
+
 def _geometry(obj, trimesh):
     """The trimesh of ``obj``'s shape, in its own frame (metres), seen from both sides.
 
-    pyrender culls back faces in its segmentation pass whatever its flags, so
+    The pass culls back faces (as pyrender's segmentation pass did), so
     an open surface (a plane, a file mesh that is not watertight) gets each
     triangle twice, once in each winding."""
     mesh = _shape_mesh(obj.shape, trimesh)
@@ -292,11 +379,113 @@ def _nearest_sample(choice, depths, ids, first, last):
             choice[j, i] = best
 
 
-_GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])  # pyrender's camera looks along -z with y up
+@numba.njit(cache=True)
+def _unpack(buf, n, depth, ids):
+    """Split a pass read back (H, W, 2) float32 (depth m, object number) into ``depth`` and ``ids``
+    (0 and 0 where nothing, or no object 1 .. n, is seen)."""
+    h, w = ids.shape
+    for j in range(h):
+        for i in range(w):
+            d, k = buf[j, i, 0], buf[j, i, 1]
+            if d > 0 and 1.0 <= k <= n:
+                depth[j, i] = d
+                ids[j, i] = np.int32(k)
+            else:
+                depth[j, i] = 0.0
+                ids[j, i] = 0
+
+
+_BOX_FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]], np.int64)
+"""The faces of a box whose corner ``4 a + 2 b + c`` is at ``(x_a, y_b, z_c)``, each a cycle of 4 corners."""
+
+SPEED_SLACK = 1e-5
+"""Relative margin :meth:`MeshRenderer.max_speed` adds to its bound: covers the float32 rounding of
+the depth and velocity maps it bounds (a few 1e-7)."""
+
+
+@numba.njit(cache=True)
+def _clip(poly, n, plane, out):
+    """Sutherland-Hodgman: the polygon ``poly[:n]`` (3-D, a cycle) cut to ``plane . (X, 1) >= 0`` into ``out``;
+    returns its number of vertices."""
+    m = 0
+    for a in range(n):
+        b = a + 1 if a + 1 < n else 0
+        dp = plane[0] * poly[a, 0] + plane[1] * poly[a, 1] + plane[2] * poly[a, 2] + plane[3]
+        dq = plane[0] * poly[b, 0] + plane[1] * poly[b, 1] + plane[2] * poly[b, 2] + plane[3]
+        if dp >= 0.0:
+            out[m, :] = poly[a, :]
+            m += 1
+        if (dp >= 0.0) != (dq >= 0.0):
+            s = dp / (dp - dq)
+            out[m, :] = poly[a, :] + s * (poly[b, :] - poly[a, :])
+            m += 1
+    return m
+
+
+@numba.njit(cache=True)
+def _speed_bound(corners, to_local, lo, hi, rates, planes, frustum, fx, fy, xl, xr, yl, yr):
+    """Bound (px/s) on the image speed of every surface point seen at a pixel centre, over all objects.
+
+    Object ``k``'s geometry lies in its local box ``[lo[k], hi[k]]``, whose 8
+    corners are ``corners[k]`` (8, 3) in the camera frame; ``to_local[k]``
+    (4, 4) maps camera to local coordinates, ``rates[k]`` (4, 4) is its
+    ``[A | b]`` (camera-frame velocity ``A X + b``, m/s). A point seen at a
+    pixel centre lies in ``Q = box ∩ F``, ``F`` the view volume (``planes``
+    (6, 4): near, far and the four planes through the outermost pixel centres,
+    ``xl <= x / z <= xr``, ``yl <= y / z <= yr``; ``frustum`` (8, 3) its
+    corners); its speed is ``|(fx (dx - xn dz), fy (dy - yn dz))| / z``.
+    ``dx - xn dz`` is affine in the point (for a given ``xn``) and in ``xn``,
+    so its largest magnitude over ``Q x [xl, xr]`` is at a vertex of ``Q``
+    and an end of ``[xl, xr]``; ``z`` is smallest at a vertex of ``Q``. The
+    vertices of ``Q`` are those of the box's faces clipped to ``F`` and the
+    corners of ``F`` inside the box: so the bound, ``|(fx Nx, fy Ny)| / zmin``
+    per object, holds for every point (up to rounding), however far it is
+    from the truth (the largest numerator and the nearest depth need not be
+    at the same point). 0 for an object outside ``F``.
+    """
+    best = 0.0
+    a = np.empty((16, 3))
+    b = np.empty((16, 3))
+    for k in range(corners.shape[0]):
+        r = rates[k]
+        zmin, nx, ny = np.inf, 0.0, 0.0
+        for f in range(6 + 8):
+            if f < 6:
+                for c in range(4):
+                    a[c, :] = corners[k, _BOX_FACES[f, c], :]
+                n = 4
+                for p in range(6):
+                    n = _clip(a, n, planes[p], b)
+                    a[:n, :] = b[:n, :]
+                    if n == 0:
+                        break
+            else:
+                x, y, z = frustum[f - 6, 0], frustum[f - 6, 1], frustum[f - 6, 2]
+                inside = True
+                for c in range(3):
+                    u = to_local[k, c, 0] * x + to_local[k, c, 1] * y + to_local[k, c, 2] * z + to_local[k, c, 3]
+                    tol = 1e-9 * (1.0 + abs(lo[k, c]) + abs(hi[k, c]))
+                    if not (lo[k, c] - tol <= u <= hi[k, c] + tol):
+                        inside = False
+                if not inside:
+                    continue
+                a[0, 0], a[0, 1], a[0, 2] = x, y, z
+                n = 1
+            for v in range(n):
+                x, y, z = a[v, 0], a[v, 1], a[v, 2]
+                dx = r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + r[0, 3]
+                dy = r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + r[1, 3]
+                dz = r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + r[2, 3]
+                zmin = min(zmin, z)
+                nx = max(nx, abs(dx - xl * dz), abs(dx - xr * dz))
+                ny = max(ny, abs(dy - yl * dz), abs(dy - yr * dz))
+        if zmin < np.inf and zmin > 0.0:
+            best = max(best, np.sqrt((fx * nx) ** 2 + (fy * ny) ** 2) / zmin)
+    return best
 
 
 class MeshRenderer:
-    """Renders a :class:`~tsmsim.scene.mesh.MeshScene` with pyrender, and gives its exact flow.
+    """Renders a :class:`~tsmsim.scene.mesh.MeshScene` with OpenGL, and gives its exact flow.
 
     A :class:`~tsmsim.render.base.Renderer` (see the module notes for what is
     computed how). The ground truth (velocity, displacement, speeds) is taken
@@ -322,34 +511,52 @@ class MeshRenderer:
             raise TypeError(f"MeshRenderer needs a MeshScene, got {type(scene).__name__}")
         if int(supersampling) != supersampling or supersampling < 1:
             raise ValueError(f"supersampling must be a positive integer, got {supersampling!r}")
-        pyrender, trimesh = load_pyrender()
-        self._pyrender = pyrender
+        _, trimesh = load_pyrender()
         self.scene = scene
         self.supersampling = ss = int(supersampling)
         h, w = scene.shape
         k = scene.camera.intrinsics
         self._k = (k.fx, k.fy, k.cx, k.cy)
-        self._gl = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.0, 0.0, 0.0])
-        self._nodes, self._colours = [], {}
-        for n, obj in enumerate(scene.objects, start=1):
-            mesh = pyrender.Mesh.from_trimesh(_geometry(obj, trimesh), smooth=False)
-            node = self._gl.add(mesh, pose=pose_matrix(obj.trajectory, 0.0))
-            self._nodes.append(node)
-            self._colours[node] = np.array([n & 255, (n >> 8) & 255, (n >> 16) & 255], np.uint8)
-        self._cameras = {}
-        for scale in sorted({1, ss}):  # pixel centre of sample i at (i + 0.5) / scale - 0.5 px
-            cam = pyrender.IntrinsicsCamera(k.fx * scale, k.fy * scale, (k.cx + 0.5) * scale, (k.cy + 0.5) * scale,
-                                            znear=scene.near, zfar=scene.far)
-            self._cameras[scale] = self._gl.add(cam, pose=np.eye(4))
-        q = SPEED_STRIDE  # the speed pass: sample I at pixel q * I + (q - 1) / 2, i.e. cx / q in its own pixels
-        self._speed_size = (-(-w // q), -(-h // q))
-        cam = pyrender.IntrinsicsCamera(k.fx / q, k.fy / q, (k.cx + 0.5) / q, (k.cy + 0.5) / q,
-                                        znear=scene.near, zfar=scene.far)
-        self._cameras["speed"] = self._gl.add(cam, pose=np.eye(4))
-        self._sizes = {scale: (w * scale, h * scale) for scale in self._cameras if scale != "speed"}
-        self._sizes["speed"] = self._speed_size
+        n = len(scene.objects)
+        meshes = [_geometry(obj, trimesh) for obj in scene.objects]
+        # Each object's box (local, m) and its 8 corners 4 a + 2 b + c at (x_a, y_b, z_c): for the speed bound.
+        self._lo = np.array([np.asarray(m.vertices).min(0) for m in meshes], np.float64)
+        self._hi = np.array([np.asarray(m.vertices).max(0) for m in meshes], np.float64)
+        bits = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], bool)
+        self._corners = np.where(bits[None], self._hi[:, None], self._lo[:, None])  # (n, 8, 3)
+        near, far = float(scene.near), float(scene.far)
+        xl, xr, yl, yr = -k.cx / k.fx, (w - 1 - k.cx) / k.fx, -k.cy / k.fy, (h - 1 - k.cy) / k.fy
+        self._view = (xl, xr, yl, yr)
+        self._planes = np.array([[0, 0, 1, -near], [0, 0, -1, far], [1, 0, -xl, 0], [-1, 0, xr, 0],
+                                 [0, 1, -yl, 0], [0, -1, yr, 0]], np.float64)
+        self._frustum = np.array([[x * z, y * z, z] for z in (near, far) for x in (xl, xr) for y in (yl, yr)])
+        # Pass sizes and projections: sample i of the pass at scale s is at pixel (i + 0.5) / s - 0.5.
+        self._sizes = {s: (w * s, h * s) for s in sorted({1, ss})}
+        self._projections = {s: _projection(k.fx * s, k.fy * s, (k.cx + 0.5) * s - 0.5, (k.cy + 0.5) * s - 0.5,
+                                            w * s, h * s, near, far) for s in self._sizes}
+        self._reads = {s: np.empty((hh, ww, 2), np.float32) for s, (ww, hh) in self._sizes.items()}
         with _LOCK:
             self._viewer = _viewer()
+            self._viewer._platform.make_current()
+            from OpenGL import GL as gl
+
+            self._glmod = gl
+            _gl_program(gl)
+            self._vaos, self._vbos, self._counts = [], [], []
+            for mesh in meshes:  # one vertex array per object: its triangles' corners, float32, unindexed
+                positions = np.ascontiguousarray(np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3),
+                                                 np.float32)
+                vao, vbo = gl.glGenVertexArrays(1), gl.glGenBuffers(1)
+                gl.glBindVertexArray(vao)
+                gl.glBindBuffer(gl.GL_ARRAY_BUFFER, vbo)
+                gl.glBufferData(gl.GL_ARRAY_BUFFER, positions.nbytes, positions, gl.GL_STATIC_DRAW)
+                gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, False, 0, None)
+                gl.glEnableVertexAttribArray(0)
+                gl.glBindVertexArray(0)
+                self._vaos.append(int(vao))
+                self._vbos.append(int(vbo))
+                self._counts.append(len(positions))
+        weakref.finalize(self, _doom, list(self._vaos), list(self._vbos))
         textures = [obj.texture.intensity for obj in scene.objects]
         sizes = np.array([t.size for t in textures], np.int64)
         self._textures = np.concatenate([t.ravel() for t in textures]).astype(np.float32)
@@ -360,8 +567,14 @@ class MeshRenderer:
                                  for obj in scene.objects], np.float64)
         self._texels = np.array([obj.texel_size for obj in scene.objects], np.float64)
         self._borders = np.array([_BORDER_CODES[obj.border] for obj in scene.objects], np.int64)
+        self._n = n
+        trajectories = [scene.trajectory] + [obj.trajectory for obj in scene.objects]
+        # A static pose (a zero twist) is the same matrix at every time, exactly: evaluated once.
+        self._fixed = [(pose_matrix(tr, 0.0), pose_rate(tr, 0.0)) if _is_static(tr) else None for tr in trajectories]
+        self._trajectories = trajectories
         self._passes: OrderedDict = OrderedDict()
-        self._speeds: dict[float, float] = {}
+        self._pose_cache: OrderedDict = OrderedDict()
+        self._speeds: OrderedDict = OrderedDict()
 
     # -- rasterisation -------------------------------------------------------------------------
 
@@ -370,40 +583,84 @@ class MeshRenderer:
         """``(H, W)``: the sensor's height and width in pixels."""
         return self.scene.shape
 
+    def _kinematics(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(camera pose (4, 4), object poses (n, 4, 4), camera rate (4, 4), object rates (n, 4, 4))`` at
+        ``t`` (s), to world; the last few times are kept, static poses evaluated once."""
+        hit = self._pose_cache.get(t)
+        if hit is None:
+            pairs = [fixed if fixed is not None else (pose_matrix(tr, t), pose_rate(tr, t))
+                     for fixed, tr in zip(self._fixed, self._trajectories)]
+            hit = (pairs[0][0], np.stack([p[0] for p in pairs[1:]]), pairs[0][1], np.stack([p[1] for p in pairs[1:]]))
+            self._pose_cache[t] = hit
+            while len(self._pose_cache) > 4 * _PASSES_KEPT:
+                self._pose_cache.popitem(last=False)
+        return hit
+
     def poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(camera (4, 4), objects (n, 4, 4))``: the camera's and each object's pose (to world) at ``t`` (s)."""
-        cam = pose_matrix(self.scene.trajectory, t)
-        return cam, np.stack([pose_matrix(obj.trajectory, t) for obj in self.scene.objects])
+        cam, objects = self._kinematics(float(t))[:2]
+        return cam.copy(), objects.copy()
 
     def _raster(self, t: float, scale: int) -> tuple[np.ndarray, np.ndarray]:
-        """One segmentation pass at ``scale`` x the resolution: ``(depth (m, float32), object (int32, 0 none))``."""
-        cam, objects = self.poses(t)
+        """One pass at ``scale`` x the resolution: ``(depth (m, float32, 0 none), object (int32, 0 none))``."""
+        t = float(t)
+        cam, objects = self._kinematics(t)[:2]
         if not (np.all(np.isfinite(cam)) and np.all(np.isfinite(objects))):
             raise ValueError(f"mesh scene {self.scene.name!r}: a pose is not finite at t = {t:.6g} s")
-        for node, pose in zip(self._nodes, objects):
-            self._gl.set_pose(node, pose)
-        self._gl.set_pose(self._cameras[scale], cam @ _GL_FROM_CV)
-        self._gl.main_camera_node = self._cameras[scale]
-        flags = self._pyrender.RenderFlags.SEG | self._pyrender.RenderFlags.SKIP_CULL_FACES
+        pvm = (self._projections[scale] @ np.linalg.inv(cam) @ objects).astype(np.float32)
+        width, height = self._sizes[scale]
+        buf = self._reads[scale]
+        gl = self._glmod
         with _LOCK:  # one OpenGL context for the process: one pass at a time
-            self._viewer.viewport_width, self._viewer.viewport_height = self._sizes[scale]
-            colour, depth = self._viewer.render(self._gl, flags, seg_node_map=self._colours)
-        c = colour.astype(np.int32)
-        ids = c[..., 0] | (c[..., 1] << 8) | (c[..., 2] << 16)
-        ids[(ids > len(self._nodes)) | (depth <= 0)] = 0  # a colour no object has: treat as nothing seen
-        return np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(ids, np.int32)
+            self._viewer._platform.make_current()
+            while _DOOMED:
+                vaos, vbos = _DOOMED.pop()
+                gl.glDeleteVertexArrays(len(vaos), vaos)
+                gl.glDeleteBuffers(len(vbos), vbos)
+            gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, _gl_framebuffer(gl, width, height))
+            gl.glViewport(0, 0, width, height)
+            gl.glDisable(gl.GL_MULTISAMPLE)
+            gl.glDisable(gl.GL_BLEND)
+            gl.glEnable(gl.GL_DEPTH_TEST)
+            gl.glDepthMask(gl.GL_TRUE)
+            gl.glDepthFunc(gl.GL_LESS)
+            gl.glDepthRange(0.0, 1.0)
+            gl.glEnable(gl.GL_CULL_FACE)  # outward faces only (open surfaces come twice, one per winding)
+            gl.glCullFace(gl.GL_BACK)
+            gl.glFrontFace(gl.GL_CW)  # window y runs down the image: a mirror, so outward faces turn clockwise
+            gl.glClearColor(0.0, 0.0, 0.0, 0.0)
+            gl.glClearDepth(1.0)
+            gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
+            gl.glUseProgram(_GL["program"])
+            for k in range(self._n):
+                gl.glUniformMatrix4fv(_GL["pvm"], 1, gl.GL_TRUE, pvm[k])
+                gl.glUniform1f(_GL["object"], float(k + 1))
+                gl.glBindVertexArray(self._vaos[k])
+                gl.glDrawArrays(gl.GL_TRIANGLES, 0, self._counts[k])
+            gl.glBindVertexArray(0)
+            gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 4)
+            gl.glReadPixels(0, 0, width, height, gl.GL_RG, gl.GL_FLOAT, buf)
+        depth = np.empty((height, width), np.float32)
+        ids = np.empty((height, width), np.int32)
+        _unpack(buf, self._n, depth, ids)
+        return depth, ids
 
     def raster(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The pixel-resolution pass at ``t`` (s): ``(depth (H, W) float32 m along the optical axis, 0 where
         nothing is seen; object (H, W) int32, 1 + the index into ``scene.objects``, 0 for none;
         clear (H, W) bool, see the module notes)``. The last few are kept."""
         t = float(t)
+        hit = self._pass(t)
+        if hit[2] is None:  # clear is made when first asked (render needs only depth and object)
+            hit[2] = np.empty(hit[1].shape, bool)
+            _clear(hit[2], hit[0], hit[1])
+        return hit[0], hit[1], hit[2]
+
+    def _pass(self, t: float) -> list:
+        """The kept pixel-resolution pass at ``t``: ``[depth, object, clear or None]``."""
         hit = self._passes.get(t)
         if hit is None:
-            depth, ids = self._raster(t, 1)
-            clear = np.empty(ids.shape, bool)
-            _clear(clear, depth, ids)
-            hit = self._passes[t] = (depth, ids, clear)
+            hit = self._passes[t] = [*self._raster(t, 1), None]
             while len(self._passes) > _PASSES_KEPT:
                 self._passes.popitem(last=False)
         return hit
@@ -414,13 +671,13 @@ class MeshRenderer:
 
     def _to_local(self, t: float) -> np.ndarray:
         """Each object's camera-to-object transform at ``t``, (n, 4, 4)."""
-        cam, objects = self.poses(t)
+        cam, objects = self._kinematics(float(t))[:2]
         return np.linalg.inv(objects) @ cam
 
     def render(self, t: float) -> np.ndarray:
         """Linear intensity image ``(H, W)`` float32 at ``t`` (s)."""
         t, ss = float(t), self.supersampling
-        depth, ids = self.raster(t)[:2] if ss == 1 else self._raster(t, ss)
+        depth, ids = self._pass(t)[:2] if ss == 1 else self._raster(t, ss)
         fx, fy, cx, cy = self._k
         buf = np.empty(ids.shape, np.float32)
         _shade(buf, depth, ids, fx * ss, fy * ss, (cx + 0.5) * ss - 0.5, (cy + 0.5) * ss - 0.5,
@@ -439,17 +696,15 @@ class MeshRenderer:
 
         With ``X = C^-1 O x`` (``C``, ``O`` the camera's and the object's poses,
         ``x`` fixed in the object), ``dX/dt = (dC^-1 C + C^-1 dO O^-1 C) X``."""
-        cam, objects = self.poses(t)
-        dcam = pose_rate(self.scene.trajectory, t)
-        dobj = np.stack([pose_rate(obj.trajectory, t) for obj in self.scene.objects])
+        cam, objects, dcam, dobj = self._kinematics(float(t))
         cinv = np.linalg.inv(cam)
         dcinv = -cinv @ dcam @ cinv
         return np.ascontiguousarray(dcinv @ cam + cinv @ dobj @ np.linalg.inv(objects) @ cam)
 
     def _moves(self, t0: float, t1: float) -> np.ndarray:
         """Each object's camera(t0)-to-camera(t1) transform of its points, (n, 4, 4)."""
-        cam0, obj0 = self.poses(t0)
-        cam1, obj1 = self.poses(t1)
+        cam0, obj0 = self._kinematics(float(t0))[:2]
+        cam1, obj1 = self._kinematics(float(t1))[:2]
         return np.ascontiguousarray(np.linalg.inv(cam1) @ obj1 @ np.linalg.inv(obj0) @ cam0)
 
     def velocity(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -482,41 +737,41 @@ class MeshRenderer:
         return disp, mask
 
     def max_speed(self, t: float) -> float:
-        """Largest image speed (px/s) at ``t`` (s) over a grid of image points every :data:`SPEED_STRIDE` px.
+        """A bound (px/s) on the image speed at ``t`` (s) of every surface point seen at a pixel centre.
 
-        From a pass at a quarter of the resolution (cheaper than a full pass:
-        the sampler asks for two speeds per render): the exact speed, for the
-        rendered geometry, of the surface seen at each of the grid's points
-        (centres of 4 x 4 pixel blocks, object edges included). An estimate,
-        not a bound, as the planar renderer's 9 x 9 grid is for planes in
-        perspective: it misses objects smaller than the grid's spacing, the
-        speed's change between grid points, and objects outside the frame.
-        The last few times asked are remembered.
+        Analytic, no pass (see :func:`_speed_bound`): per object, the largest
+        numerator of the pinhole velocity over the vertices of its local
+        bounding box clipped to the view volume, over the nearest depth there;
+        the largest over the objects, plus :data:`SPEED_SLACK`. It bounds
+        :meth:`velocity` at every pixel showing an object (tested), and is
+        above the largest speed seen by the spread of the numerator and of
+        the depth over an object's box (measured 1.0-1.6x on the catalogue
+        scenes). The last few times asked are remembered.
         """
         t = float(t)
         speed = self._speeds.get(t)
         if speed is None:
-            q = SPEED_STRIDE
-            depth, ids = self._raster(t, "speed")
-            vel = np.empty((*ids.shape, 2), np.float32)
-            fx, fy, cx, cy = self._k
-            _velocity(vel, depth, ids, fx / q, fy / q, (cx + 0.5) / q - 0.5, (cy + 0.5) / q - 0.5, self._rates(t))
-            seen = ids > 0
-            speed = q * float(np.sqrt(np.max(vel[seen, 0].astype(np.float64) ** 2 + vel[seen, 1] ** 2.0))) \
-                if seen.any() else 0.0
-            if len(self._speeds) >= 2 * _PASSES_KEPT:
-                self._speeds.clear()
+            cam, objects = self._kinematics(t)[:2]
+            to_cam = np.linalg.inv(cam) @ objects  # (n, 4, 4) local -> camera
+            corners = np.einsum("kij,kcj->kci", to_cam[:, :3, :3], self._corners) + to_cam[:, None, :3, 3]
+            fx, fy = self._k[:2]
+            speed = (1.0 + SPEED_SLACK) * _speed_bound(
+                np.ascontiguousarray(corners), np.ascontiguousarray(np.linalg.inv(to_cam)), self._lo, self._hi,
+                self._rates(t), self._planes, self._frustum, fx, fy, *self._view)
             self._speeds[t] = speed
+            while len(self._speeds) > 4 * _PASSES_KEPT:
+                self._speeds.popitem(last=False)
         return speed
 
     def speed_bound(self, t0: float, t1: float) -> float:
         """Largest image speed (px/s) over ``[t0, t1]`` (s): the largest :meth:`max_speed` at ``t0``, the
         midpoint and ``t1``.
 
-        As for planar layers in perspective, an estimate: it holds where the
-        speed peaks at one of those times (monotone over the step, or one peak
-        in its middle), up to the speed's change between pixel centres; an
-        object entering the frame is seen once it covers a pixel centre.
+        Each of the three is a bound at its time; over the interval the
+        result is, as for planar layers in perspective, an estimate: it holds
+        where the bound peaks at one of those times (monotone over the step,
+        or one peak in its middle). An object entering the frame counts once
+        its box enters the view volume.
 
         Raises
         ------
