@@ -23,13 +23,17 @@ equal, values within 1e-6 px or px/s). Every call asks a time not asked
 before (t moves on by 0.1 ms a call), so that nothing a renderer keeps of
 earlier calls helps. Times are the fastest of ``--repeats`` calls after a
 warm-up (on a shared machine the fastest is the least disturbed) and,
-beside it, the CPU time of that call's thread. Everything runs on one
-thread, so that the figures are CPU-honest: numba on one (the kernels are
-serial; the reference's coverage kernel is parallel and is held to one too),
-and numpy's BLAS on one (the reference's matrix products), unless
-``OPENBLAS_NUM_THREADS`` says otherwise.
+beside it, the CPU time of that call's thread. By default everything runs on
+one thread, so that the figures are CPU-honest: numba on one (the
+reference's coverage kernel is parallel and is held to one too), and
+numpy's BLAS on one (the reference's matrix products), unless
+``OPENBLAS_NUM_THREADS`` says otherwise. ``--threads N`` gives numba N
+threads and sets :data:`tsmsim.render.flow_kernels.THREADS` to N: the
+visibility, velocity and displacement kernels spread blocks of rows over
+them; the CPU time shown is then the calling thread's alone, so it
+undercounts: compare wall times.
 
-Run: ``.venv/bin/python benchmarks/bench_groundtruth.py [--repeats N] [--reference-repeats N]``
+Run: ``.venv/bin/python benchmarks/bench_groundtruth.py [--repeats N] [--reference-repeats N] [--threads N]``
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ import numba
 import numpy as np
 
 from tsmsim.groundtruth import displacement_between, velocity_at
+from tsmsim.render import flow_kernels
 from tsmsim.render.planar import PlanarRenderer
 from tsmsim.scene import motion as mo
 from tsmsim.scene import texture as tx
@@ -117,11 +122,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="timed calls of the kernels per map")
     parser.add_argument("--reference-repeats", type=int, default=3, help="timed calls of the reference per map")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="numba threads of the kernels (default 1; at most NUMBA_NUM_THREADS)")
     args = parser.parse_args()
-    numba.set_num_threads(1)
+    if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
+        parser.error(f"--threads must be 1 to {numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS), got {args.threads}")
+    numba.set_num_threads(args.threads)
+    flow_kernels.THREADS = args.threads
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{WIDTH} x {HEIGHT}, velocity at t = {T} s, displacement over ({T}, {T + DT}) s; "
-          f"1 numba thread; {os.cpu_count()} cores, load average {load:.2f}")
+          f"{args.threads} numba thread{'s' if args.threads > 1 else ''}; {os.cpu_count()} cores, "
+          f"load average {load:.2f}")
     print("ms: fastest wall (its CPU time); 'kernels' is tsmsim.groundtruth, 'numpy' the pre-numba reference")
     header = (f"{'scene':10s} {'layers':>6s} | {'velocity':>15s} {'displacement':>15s} {'together':>15s} | "
               f"{'numpy vel':>9s} {'numpy disp':>10s} {'together':>9s} | {'ratio':>6s} | agree | target")

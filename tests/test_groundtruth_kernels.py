@@ -176,6 +176,36 @@ def test_the_truth_does_not_depend_on_what_was_asked_before(renderer, t0, t1):
         np.testing.assert_array_equal(a[1], b[1])
 
 
+@given(renderer=renderers(), t0=times, t1=times, blocks=st.sampled_from([2, 3, 7, HEIGHT]))
+def test_the_maps_do_not_depend_on_the_row_blocks(renderer, t0, t1, blocks):
+    """Law: rows are independent, so splitting them into any number of blocks (spread over numba's
+    threads; one block on one thread) gives the maps of one block bit for bit."""
+    from tsmsim.render import flow_kernels as fk
+
+    h, w = renderer.shape
+    tables = gt._kernel_layers(renderer)
+    frames = gt._frame(renderer, t0), gt._frame(renderer, t1)
+    rate = np.stack([layer.motion.homography_derivative(t0) @ inv
+                     for layer, inv in zip(renderer.scene.layers, frames[0].inverse)])
+    inv0, warp = gt._warps(renderer, t0, t1)
+
+    def maps(n):
+        seen = []  # (layer, clear, hull) at t0 and t1, as the kernels fill them
+        for frame in frames:
+            layer, clear, hull = np.full((h, w), -7, np.int64), np.zeros((h, w), bool), np.empty((h, 3), np.int64)
+            fk._visibility_blocks(layer, clear, hull, *tables, frame.inverse, renderer.supersampling, n)
+            seen.append((layer, clear, hull))
+        vel, vmask = np.empty((h, w, 2), np.float32), np.empty((h, w), bool)
+        fk._velocity_blocks(vel, vmask, *seen[0], frames[0].inverse, rate, n)
+        disp, dmask = np.empty((h, w, 2), np.float32), np.empty((h, w), bool)
+        fk._displacement_blocks(disp, dmask, *seen[0], *seen[1], inv0, warp, n)
+        filled = [array for vis in seen for array in (*fk.fill_visibility(*vis), vis[2])]
+        return [*filled, vel, vmask, disp, dmask]
+
+    for one, split in zip(maps(1), maps(blocks)):
+        np.testing.assert_array_equal(one, split)
+
+
 @pytest.mark.parametrize("name", ["rectangle", "objects", "tilted_plane", "rotation"])
 @pytest.mark.parametrize("supersampling", [1, 2])
 def test_catalogue_scenes_match_the_reference(name, supersampling):

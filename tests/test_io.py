@@ -404,6 +404,38 @@ def test_ground_truth_written_in_batches_reads_back_as_one(tmp_path_factory, suf
     assert_ground_truth_identical(read_ground_truth(path), _concatenated(parts))
 
 
+def test_hdf5_filters_are_the_documented_ones(tmp_path):
+    """Event columns with EVENT_COMPRESSION; ground-truth stacks one map per chunk with GT_COMPRESSION."""
+    import hdf5plugin
+
+    from tsmsim.io.hdf5 import EVENT_COMPRESSION, GT_COMPRESSION
+
+    def blosc(dataset):
+        (filter_id, options), = dataset._filters.items()
+        found = hdf5plugin.from_filter_options(int(filter_id), options)
+        return found.cname, found.clevel, found.shuffle
+
+    events = Events(np.array([1, 2], np.uint16), np.array([0, 2], np.uint16), np.array([0.1, 0.2]),
+                    np.array([1, -1], np.int8), width=5, height=3)
+    gt = GroundTruth([0.0, 0.01], np.ones((2, 3, 5, 2), np.float32), np.ones((2, 3, 5), bool), [(0.0, 0.005)],
+                     np.ones((1, 3, 5, 2), np.float32), np.ones((1, 3, 5), bool))
+    path = tmp_path / "filters.h5"
+    with EventFileWriter(path, width=5, height=3) as writer:
+        writer.append(events)
+        writer.write_ground_truth(gt)
+    expected_events = (EVENT_COMPRESSION.cname, EVENT_COMPRESSION.clevel, EVENT_COMPRESSION.shuffle)
+    expected_gt = (GT_COMPRESSION.cname, GT_COMPRESSION.clevel, GT_COMPRESSION.shuffle)
+    assert expected_events == ("zstd", 1, hdf5plugin.Blosc.SHUFFLE)
+    assert expected_gt == ("lz4", 5, hdf5plugin.Blosc.SHUFFLE)
+    with h5py.File(path, "r") as file:
+        for name in ("x", "y", "t", "p", "t_seconds"):
+            assert blosc(file[f"events/{name}"]) == expected_events
+        for name, chunks in (("velocity", (1, 3, 5, 2)), ("velocity_mask", (1, 3, 5)),
+                             ("displacement", (1, 3, 5, 2)), ("displacement_mask", (1, 3, 5))):
+            assert blosc(file[f"flow/{name}"]) == expected_gt and file[f"flow/{name}"].chunks == chunks
+    assert_ground_truth_identical(read_ground_truth(path), gt)
+
+
 def test_scene_text_that_is_not_utf8_is_refused_before_writing(tmp_path):
     events = Events.empty(width=4, height=3)
     with pytest.raises(ValueError, match="valid UTF-8"):

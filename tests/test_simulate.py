@@ -108,7 +108,7 @@ def test_streamed_chunks_equal_the_in_memory_run(monkeypatch):
 def test_simulation_to_a_file_is_self_describing(tmp_path, monkeypatch):
     import tsmsim.simulate as sim
 
-    monkeypatch.setattr(sim, "GT_BATCH", 1)  # ground truth written one sample at a time
+    monkeypatch.setattr(sim, "GT_BATCH", 2)  # ground truth computed and written two samples at a time
     out = tmp_path / "rect.h5"
     summary = sim.simulate_to_file(load_scene("rectangle"), out, t_end=0.02, seed=3)
     assert summary.path == out and summary.n_velocity_maps == 3 and summary.n_displacement_maps == 2
@@ -120,3 +120,23 @@ def test_simulation_to_a_file_is_self_describing(tmp_path, monkeypatch):
     np.testing.assert_allclose(gt.displacement[0][140, 150], [2.0, -1.0], atol=1e-6)
     assert 'name = "rectangle"' in read_scene_toml(out)
     assert read_metadata(out)["seed"] == 3 and read_metadata(out)["textures"] == []
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_ground_truth_in_the_file_is_the_renderers_whatever_the_batch(tmp_path, monkeypatch, batch):
+    """The file holds compute_ground_truth's maps bit for bit, however many go to the file at once
+    (1, the default: the renderer's own arrays; 3: batches, the last one short)."""
+    import tsmsim.simulate as sim
+    from tsmsim.groundtruth import compute_ground_truth
+    from tsmsim.render import make_renderer
+
+    monkeypatch.setattr(sim, "GT_BATCH", batch)
+    scene = _small("objects")
+    out = tmp_path / "objects.h5"
+    sim.simulate_to_file(scene, out, t_end=0.03, gt_period=0.005, gt_dt=0.004)
+    times, intervals = sim.default_ground_truth_times(0.0, 0.03, 0.005, 0.004)
+    assert len(times) == 7 and len(intervals) == 6  # one velocity map more: the last has no interval
+    expected = compute_ground_truth(make_renderer(scene), times, intervals)
+    found = read_ground_truth(out)
+    assert found == expected
+    assert found.velocity_mask.any() and not found.velocity_mask.all()  # a scene with edges: masks vary

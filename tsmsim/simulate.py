@@ -55,8 +55,10 @@ GT_DT = 0.005
 GT_PERIOD = 0.010
 """Default spacing (s) of ground-truth samples."""
 
-GT_BATCH = 16
-"""Ground-truth samples computed and written at a time by :func:`simulate_to_file` (bounds memory)."""
+GT_BATCH = 1
+"""Ground-truth samples computed and written at a time by :func:`simulate_to_file` (bounds memory).
+With 1 each map goes from the renderer to the file as it is (no batch arrays to fill: at 100 Hz
+the copies and the page faults of fresh batch arrays cost as much as the maps' kernels)."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,23 @@ def simulate(
     return SimulationResult(Events.concatenate(chunks, width=w, height=h), gt, np.asarray(times))
 
 
+def _ground_truth_batch(renderer: Renderer, times: np.ndarray, intervals: np.ndarray) -> GroundTruth:
+    """:func:`compute_ground_truth` of ``times`` and ``intervals``; for at most one of each, the
+    renderer's own maps seen as stacks of one (no copy), asked in the same order."""
+    if len(times) > 1 or len(intervals) > 1:
+        return compute_ground_truth(renderer, times, intervals)
+    h, w = renderer.shape
+    vel, vmask = np.empty((0, h, w, 2), np.float32), np.empty((0, h, w), bool)
+    disp, dmask = vel, vmask
+    if len(times):
+        values, mask = renderer.velocity(float(times[0]))
+        vel, vmask = values[None], mask[None]
+    if len(intervals):
+        values, mask = renderer.displacement(float(intervals[0, 0]), float(intervals[0, 1]))
+        disp, dmask = values[None], mask[None]
+    return GroundTruth(times, vel, vmask, intervals, disp, dmask)
+
+
 @dataclass(frozen=True)
 class SimulationSummary:
     """What :func:`simulate_to_file` wrote.
@@ -330,7 +349,7 @@ def simulate_to_file(
         for start in range(0, max(len(times), len(intervals)), GT_BATCH):  # bounded memory
             batch = slice(start, start + GT_BATCH)
             with timer("ground_truth"):
-                truth = compute_ground_truth(renderer, times[batch], intervals[batch])
+                truth = _ground_truth_batch(renderer, times[batch], intervals[batch])
             with timer("write"):
                 writer.write_ground_truth(truth)
         n_events = writer.n_events

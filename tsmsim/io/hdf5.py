@@ -22,8 +22,11 @@ rounded down to the microsecond, so the exact float64 seconds are kept in
 ``events/t_seconds`` and the reader prefers them; a genuine DSEC file (no
 ``t_seconds``) is read as ``(t + t_offset) / 1e6``.
 
-Event datasets are chunked, resizable and Blosc/zstd compressed; the writer
-streams them through one fixed-size buffer of :data:`EVENT_CHUNK` events.
+Event datasets are chunked, resizable and Blosc/zstd compressed
+(:data:`EVENT_COMPRESSION`); the writer streams them through one fixed-size buffer
+of :data:`EVENT_CHUNK` events. The ground-truth image stacks are stored one
+map per chunk with Blosc/LZ4 and byte shuffle (:data:`GT_COMPRESSION`), which
+any reader with the Blosc filter (``hdf5plugin``) decodes as before.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ from tsmsim.groundtruth import GroundTruth
 from tsmsim.io._errors import require_content
 
 __all__ = [
-    "DSEC_SENSOR_SIZE", "EVENT_CHUNK", "EVENTS_ONLY", "FORMAT_VERSION", "Sink",
+    "COMPRESSION", "DSEC_SENSOR_SIZE", "EVENT_CHUNK", "EVENT_COMPRESSION", "EVENTS_ONLY", "FORMAT_VERSION",
+    "GT_COMPRESSION", "Sink",
     "GroundTruthFrames", "event_summary", "open_ground_truth_frames", "read_event_arrays", "read_ground_truth_arrays",
     "read_metadata_json", "read_scene_toml",
 ]
@@ -63,6 +67,23 @@ US_PER_MS = 1000
 _INT64_LIMIT_S = 2.0**63 / US_PER_S
 
 COMPRESSION = hdf5plugin.Blosc(cname="zstd", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE)
+"""Blosc/zstd level 5, byte shuffle: the filter event files used before :data:`EVENT_COMPRESSION`
+(kept for the flow sequences of :mod:`tsmsim.io.flow_sequence`)."""
+
+EVENT_COMPRESSION = hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.SHUFFLE)
+"""Filter of the event columns and ``ms_to_idx``: Blosc/zstd level 1, byte shuffle. On the
+textured brick scene moving fast (1.76 million events) level 5 took 211 ns an event and level 1
+41 ns, for files 5 % larger (ratio 2.68 instead of 2.81); on a slow pan's 0.46 million
+events 11 ms instead of 24 ms, files still over 100 times smaller than the raw columns."""
+
+GT_COMPRESSION = hdf5plugin.Blosc(cname="lz4", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE)
+"""Filter of the ground-truth image stacks (velocity, displacement and their masks): Blosc/LZ4
+level 5, byte shuffle. Ground truth at 100 Hz is 540 MB of maps per simulated second at
+640 x 480; zstd level 5 compressed them at about 300 MB/s, the largest cost of a slow pan.
+LZ4 is 3 to 8 times faster (measured on a uniform pan, 2 and 4 sprite layers, a plane in
+perspective: ``docs/scale.md``) and its files are as small on textured ground truth; on
+uniform maps (a pan: 23 KB per velocity and displacement pair instead of 2 KB) it stops at
+LZ4's ratio of about 250."""
 
 _EVENT_DTYPES = {
     "x": np.uint16, "y": np.uint16, "t": np.int64, "p": np.uint8, "t_seconds": np.float64,
@@ -124,6 +145,7 @@ class Sink:
         self._written = 0
         self._t_offset_us: int | None = None
         self._next_ms = 0
+        self._gt: dict[str, h5py.Dataset] | None = None  # flow/ datasets, once the first ground truth came
 
     def _create_layout(self, width: int, height: int, scene_toml: str | None, metadata_json: str | None) -> None:
         attrs = self._file.attrs
@@ -137,11 +159,11 @@ class Sink:
         events = self._file.create_group("events")
         for name, dtype in _EVENT_DTYPES.items():
             dataset = events.create_dataset(
-                name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(EVENT_CHUNK,), **COMPRESSION
+                name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(EVENT_CHUNK,), **EVENT_COMPRESSION
             )
             dataset.attrs.update(_EVENT_ATTRS[name])
         ms_to_idx = self._file.create_dataset(
-            "ms_to_idx", shape=(0,), maxshape=(None,), dtype=np.uint64, chunks=(EVENT_CHUNK,), **COMPRESSION
+            "ms_to_idx", shape=(0,), maxshape=(None,), dtype=np.uint64, chunks=(EVENT_CHUNK,), **EVENT_COMPRESSION
         )
         ms_to_idx.attrs["definition"] = (
             "ms_to_idx[i] = index of the first event with events/t >= i*1000, "
@@ -213,20 +235,34 @@ class Sink:
         self._next_ms = last_ms + 1
 
     def write_ground_truth(self, ground_truth: GroundTruth) -> None:
-        """Append ground-truth samples to group ``flow/`` (image stacks chunked per frame, compressed)."""
-        group = self._file.require_group("flow")
-        for name, attrs in _GT_ATTRS.items():
-            values = getattr(ground_truth, name)
-            if name not in group:
-                options = dict(chunks=(1,) + values.shape[1:], **COMPRESSION) if name in _IMAGE_STACKS else {}
+        """Append ground-truth samples to group ``flow/`` (image stacks chunked per frame, compressed).
+
+        The image stacks have no chunk cache (``rdcc_nbytes=0``): every map
+        is compressed and written when it is appended, in the order of the
+        calls, so where it lands in the file depends on that order alone
+        and nothing is left to flush (flushing cached chunks after every
+        map cost as much as compressing them). ``times`` and ``intervals``
+        are small and flushed after each call (:func:`_place_chunks`).
+        """
+        if self._gt is None:
+            group = self._file.require_group("flow")
+            self._gt = {}
+            for name, attrs in _GT_ATTRS.items():
+                values = getattr(ground_truth, name)
+                options = (dict(chunks=(1,) + values.shape[1:], rdcc_nbytes=0, **GT_COMPRESSION)
+                           if name in _IMAGE_STACKS else {})
                 dataset = group.create_dataset(name, shape=(0,) + values.shape[1:], dtype=values.dtype,
                                                maxshape=(None,) + values.shape[1:], **options)
                 dataset.attrs.update(attrs)
-            dataset = group[name]
+                self._gt[name] = dataset
+        for name, dataset in self._gt.items():
+            values = getattr(ground_truth, name)
+            if not values.shape[0]:
+                continue
             start = dataset.shape[0]
             dataset.resize((start + values.shape[0],) + values.shape[1:])
-            if values.shape[0]:
-                dataset[start:] = values
+            dataset[start:] = values
+            if name not in _IMAGE_STACKS:
                 _place_chunks(dataset)
 
     def finish(self) -> None:

@@ -12,6 +12,10 @@ and :func:`displacement` turn one (two) of those into flow maps;
 :func:`topmost_touching` and :func:`sweep_displacement` serve
 :func:`tsmsim.groundtruth.event_flow_truth`.
 
+Rows are independent: the three per-map kernels run them on the calling
+thread by default, or spread blocks of them over numba's threads
+(:data:`THREADS`), with the same maps bit for bit.
+
 A layer's coverage of a pixel is the arithmetic of
 :func:`tsmsim.render.planar._coverage_range` (the min and max of the bilinear
 alpha over the pixel's ``ss x ss`` samples, rounded to float32 and compared
@@ -52,6 +56,14 @@ _jit = numba.njit(cache=True, error_model="numpy")
 """The kernels' compiler: numpy's error model, so that a division is a bare (vectorisable) division
 (every one here is by a depth already tested positive, or its result is discarded)."""
 
+_jit_rows = numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
+"""The compiler of the public per-map kernels: their rows go to numba's threads in blocks
+(:func:`_blocks`), each block through a serial kernel with its own scratch rows. Rows are
+independent, so the maps are the same bit for bit with any number of threads."""
+
+_BLOCKS_PER_THREAD = 4
+"""Row blocks per numba thread: more than one, since rows that meet a sprite cost more."""
+
 _U = numba.uint64
 """Unsigned loop indices: see the module's docstring."""
 _ONE = _U(1)
@@ -77,6 +89,24 @@ def _views(covers, offsets, shapes):
     """Each layer's coverage texture as a 2-D view of ``covers``."""
     return [covers[offsets[k]:offsets[k] + shapes[k, 0] * shapes[k, 1]].reshape((shapes[k, 0], shapes[k, 1]))
             for k in range(offsets.shape[0])]
+
+
+THREADS: int | None = 1
+"""Threads over which :func:`visibility`, :func:`velocity` and :func:`displacement` spread their
+rows: 1 (the default) runs them on the calling thread, serially; ``k > 1`` splits the rows into
+:data:`_BLOCKS_PER_THREAD` blocks per thread over ``min(k, numba.get_num_threads())`` of numba's
+threads; None, numba's current count. Not more by default: a map is about a millisecond of work,
+and on a machine whose cores are busy with other work numba's threads may wait milliseconds for
+a core at every map (measured in ``docs/scale.md``: the ground truth of a 1 s pan took 3 to 4 s
+instead of 0.25 s with 2 threads on this project's loaded 2-core machine). The maps are the same
+bit for bit with any number of threads."""
+
+
+def _blocks(h: int) -> int:
+    """Row blocks for ``h`` rows under :data:`THREADS` (1: serial), at most ``h``. Asked in Python:
+    a compiled function that asks numba for its threads cannot be cached."""
+    threads = numba.get_num_threads() if THREADS is None else min(int(THREADS), numba.get_num_threads())
+    return max(1, min(int(h), 1 if threads <= 1 else _BLOCKS_PER_THREAD * threads))
 
 
 @_jit
@@ -297,7 +327,6 @@ def _sample_span(cover, m, border, j, t0, t1, f0, f1, ss, need, full, touched):
         _span_cover(cover, m, border, j, f1 + 1, t1, ss, need, full, touched)
 
 
-@_jit
 def visibility(layer, clear, hull, covers, offsets, shapes, opaque, borders, hinv, ss):
     """What each pixel shows at the time of ``hinv``: the topmost fully covering layer and
     whether no layer above it touches the pixel (an anti-aliased edge).
@@ -308,16 +337,43 @@ def visibility(layer, clear, hull, covers, offsets, shapes, opaque, borders, hin
     ``u1 < u0``) have their layer (-1: none) in ``layer`` (H, W) int64 and
     whether it is clear in ``clear`` (H, W) bool. Nothing else is written
     (see :func:`fill_visibility`). One call for all rows: a call per row
-    costs more than most rows.
+    costs more than most rows. The rows go to :data:`THREADS` threads.
     """
-    h, w = layer.shape
+    n = _blocks(layer.shape[0])
+    if n == 1:
+        _visibility_serial(layer, clear, hull, covers, offsets, shapes, opaque, borders, hinv, ss)
+    else:
+        _visibility_blocks(layer, clear, hull, covers, offsets, shapes, opaque, borders, hinv, ss, n)
+
+
+@_jit
+def _visibility_serial(layer, clear, hull, covers, offsets, shapes, opaque, borders, hinv, ss):
+    """:func:`visibility` on the calling thread."""
+    h = layer.shape[0]
+    _visibility_rows(layer, clear, hull, _views(covers, offsets, shapes), shapes, opaque, borders, hinv, ss,
+                     _reach(hinv, shapes, borders, h), 0, h)
+
+
+@_jit_rows
+def _visibility_blocks(layer, clear, hull, covers, offsets, shapes, opaque, borders, hinv, ss, n):
+    """:func:`visibility` in ``n`` blocks of rows, spread over numba's threads."""
+    h = layer.shape[0]
     views = _views(covers, offsets, shapes)
     rows = _reach(hinv, shapes, borders, h)
+    for b in numba.prange(n):
+        _visibility_rows(layer, clear, hull, views, shapes, opaque, borders, hinv, ss, rows, b * h // n,
+                         (b + 1) * h // n)
+
+
+@_jit
+def _visibility_rows(layer, clear, hull, views, shapes, opaque, borders, hinv, ss, rows, j0, j1):
+    """:func:`visibility` of rows ``j0 .. j1 - 1``, with scratch rows of its own."""
+    w = layer.shape[1]
     need = np.empty(w, np.bool_)
     full = np.empty(w, np.bool_)
     touches = np.empty(w, np.bool_)
     touched = np.empty(w, np.bool_)
-    for j in range(h):
+    for j in range(j0, j1):
         lay, clr = layer[j], clear[j]
         base, u0, u1 = -1, w, -1  # u0 .. u1: the hull of the pixels that layers above met
         for k in range(hinv.shape[0] - 1, -1, -1):  # front to back: stop at the first full layer
@@ -389,7 +445,6 @@ def _run_end(layer, clear, hull, j, i, w):
     return k, stop
 
 
-@_jit
 def velocity(vel, mask, layer, clear, hull, hinv, rate):
     """Instantaneous flow: ``vel`` (H, W, 2) float32 px/s and ``mask`` (H, W) bool, C-contiguous.
 
@@ -397,12 +452,39 @@ def velocity(vel, mask, layer, clear, hull, hinv, rate):
     is each layer's ``H(t)^-1`` and ``rate`` (n, 3, 3) its ``dH/dt H(t)^-1``;
     the image point ``p`` moves by ``q = rate p`` (at scale 1), i.e. at
     ``q[:2] - p q[2]``. Visible (clear) pixels get their layer's velocity; it
-    is valid where the point is in front of the camera.
+    is valid where the point is in front of the camera. The rows go to
+    :data:`THREADS` threads.
     """
+    n = _blocks(mask.shape[0])
+    if n == 1:
+        _velocity_serial(vel, mask, layer, clear, hull, hinv, rate)
+    else:
+        _velocity_blocks(vel, mask, layer, clear, hull, hinv, rate, n)
+
+
+@_jit
+def _velocity_serial(vel, mask, layer, clear, hull, hinv, rate):
+    """:func:`velocity` on the calling thread."""
+    h, w = mask.shape
+    _velocity_rows(vel.reshape((h, 2 * w)), mask, layer, clear, hull, hinv, rate, np.arange(w).astype(np.float64),
+                   0, h)
+
+
+@_jit_rows
+def _velocity_blocks(vel, mask, layer, clear, hull, hinv, rate, n):
+    """:func:`velocity` in ``n`` blocks of rows, spread over numba's threads."""
     h, w = mask.shape
     flat = vel.reshape((h, 2 * w))
     xs = np.arange(w).astype(np.float64)
-    for j in range(h):
+    for b in numba.prange(n):
+        _velocity_rows(flat, mask, layer, clear, hull, hinv, rate, xs, b * h // n, (b + 1) * h // n)
+
+
+@_jit
+def _velocity_rows(flat, mask, layer, clear, hull, hinv, rate, xs, j0, j1):
+    """:func:`velocity` of rows ``j0 .. j1 - 1`` (``flat``: the map as (H, 2 W))."""
+    w = mask.shape[1]
+    for j in range(j0, j1):
         out, valid, y = flat[j], mask[j], float(j)
         i = 0
         while i < w:  # runs of one layer, whose matrices stay in registers
@@ -428,7 +510,6 @@ def velocity(vel, mask, layer, clear, hull, hinv, rate):
             i = stop
 
 
-@_jit
 def displacement(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp):
     """Displacement from t0 to t1: ``disp`` (H, W, 2) float32 px and ``mask`` (H, W) bool, C-contiguous.
 
@@ -446,17 +527,45 @@ def displacement(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0
     if every row of that box shows the layer clearly outside its hull, and
     the hull misses the box, the landing pixels need no look-up. Where both
     matrices are affine (last row 0, 0, 1) the depth is exactly 1 and the
-    division by it, the identity, is skipped.
+    division by it, the identity, is skipped. The rows go to :data:`THREADS` threads.
     """
+    n = _blocks(mask.shape[0])
+    if n == 1:
+        _displacement_serial(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp)
+    else:
+        _displacement_blocks(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp, n)
+
+
+@_jit
+def _displacement_serial(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp):
+    """:func:`displacement` on the calling thread."""
+    h, w = mask.shape
+    _displacement_rows(disp.reshape((h, 2 * w)), mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp,
+                       np.arange(w).astype(np.float64), 0, h)
+
+
+@_jit_rows
+def _displacement_blocks(disp, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp, n):
+    """:func:`displacement` in ``n`` blocks of rows, spread over numba's threads."""
     h, w = mask.shape
     flat = disp.reshape((h, 2 * w))
     xs = np.arange(w).astype(np.float64)
+    for b in numba.prange(n):
+        _displacement_rows(flat, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp, xs, b * h // n,
+                           (b + 1) * h // n)
+
+
+@_jit
+def _displacement_rows(flat, mask, layer0, clear0, hull0, layer1, clear1, hull1, hinv0, warp, xs, j0, j1):
+    """:func:`displacement` of rows ``j0 .. j1 - 1`` (``flat``: the map as (H, 2 W)), with scratch
+    rows of its own."""
+    h, w = mask.shape
     dx = np.empty(w)
     dy = np.empty(w)
     front = np.empty(w, np.bool_)
     direct = np.empty(w // _CHUNK + 1, np.bool_)
     x_top, y_top = w - 0.5, h - 0.5
-    for j in range(h):
+    for j in range(j0, j1):
         out, valid, y = flat[j], mask[j], float(j)
         i = 0
         while i < w:

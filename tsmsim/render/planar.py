@@ -136,18 +136,31 @@ def _row_folded(out, j, tex, hinv, border, y, step, off):
     bx = hinv[0, 1] * y + hinv[0, 2]
     by = hinv[1, 1] * y + hinv[1, 2]
     bz = hinv[2, 1] * y + hinv[2, 2]
+    affine = hinv[2, 0] == 0.0 and bz == 1.0  # the depth is exactly 1: dividing by it changes nothing
     for i in range(out.shape[1]):
         x = i * step + off
-        z = hinv[2, 0] * x + bz
-        u = (hinv[0, 0] * x + bx) / z
-        v = (hinv[1, 0] * x + by) / z
+        u = hinv[0, 0] * x + bx
+        v = hinv[1, 0] * x + by
+        if not affine:
+            z = hinv[2, 0] * x + bz
+            u, v = u / z, v / z
         fu, fv = np.floor(u), np.floor(v)
         iu, iv = int(fu), int(fv)
         au, av = u - fu, v - fv
-        u0, u1 = _fold(iu, tw, border), _fold(iu + 1, tw, border)
-        v0, v1 = _fold(iv, th, border), _fold(iv + 1, th, border)
-        top = tex[v0, u0] + au * (tex[v0, u1] - tex[v0, u0])
-        bottom = tex[v1, u0] + au * (tex[v1, u1] - tex[v1, u0])
+        # Both texels inside (most pixels): no folding, whose integer divisions cost more than the lerps.
+        if 0 <= iu < tw - 1:
+            u0, u1 = iu, iu + 1
+        else:
+            u0, u1 = _fold(iu, tw, border), _fold(iu + 1, tw, border)
+        if 0 <= iv < th - 1:
+            v0, v1 = iv, iv + 1
+        else:
+            v0, v1 = _fold(iv, th, border), _fold(iv + 1, th, border)
+        # Unsigned: the indices are in range (no border here gives -1), and numba then
+        # drops its negative-index wraparound from the four look-ups.
+        a0, a1, b0, b1 = numba.uint64(u0), numba.uint64(u1), numba.uint64(v0), numba.uint64(v1)
+        top = tex[b0, a0] + au * (tex[b0, a1] - tex[b0, a0])
+        bottom = tex[b1, a0] + au * (tex[b1, a1] - tex[b1, a0])
         out[j, i] = top + av * (bottom - top)
 
 
