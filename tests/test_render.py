@@ -86,3 +86,50 @@ def test_coverage_marks_full_partial_and_empty_pixels():
     assert full[9:15, 13:22].all() and full.sum() == 6 * 9  # x = 12.3 .. 21.3 covers columns 13..21
     rim = (highest[1] > 0) & ~full
     assert rim[9:15, 12].all() and rim[9:15, 22].all()
+
+
+class _FixedHomography(mo.Motion):
+    """A still layer placed by one homography: perspective when its last row is not (0, 0, 1)."""
+
+    def __init__(self, h):
+        self._h = np.asarray(h, dtype=np.float64)
+
+    def homography(self, t):
+        return self._h
+
+    def homography_derivative(self, t):
+        return np.zeros((3, 3))
+
+
+def _bilinear_reference(layer, shape):
+    """Each pixel sampled alone by the renderer's general bilinear sampler: no row shortcuts."""
+    from tsmsim.render.planar import _BORDER_CODES, _sample
+
+    hinv = layer.motion.inverse_homography(0.0)
+    tex = layer.texture.intensity.astype(np.float32)
+    out = np.empty(shape, np.float32)
+    for y in range(shape[0]):
+        for x in range(shape[1]):
+            u, v, z = hinv @ np.array([x, y, 1.0])
+            out[y, x] = _sample(tex, tex, False, u / z, v / z, _BORDER_CODES[layer.border])[0]
+    return out
+
+
+@given(border=st.sampled_from(["repeat", "clamp", "reflect"]),
+       origin=st.tuples(st.floats(-60, 30), st.floats(-40, 20)),
+       angle=st.floats(-0.6, 0.6), log_scale=st.floats(-0.7, 0.7), tilt=st.floats(-2e-3, 2e-3))
+def test_rows_past_the_texture_edge_render_as_each_pixel_sampled_alone(border, origin, angle, log_scale, tilt):
+    """The renderer's row shortcuts (interior rows, folded rows, the affine case with no division) give
+    every pixel the value of the general sampler at that pixel's texture point, for opaque textures
+    whose border fills the plane, in affine and in perspective placements."""
+    shape = (30, 40)
+    tex = tx.noise(24, 18, seed=5)
+    affine = mo.AffineMotion(angle=mo.constant(angle), log_scale=mo.constant(log_scale), center=(20.0, 15.0),
+                             origin=origin, texture_scale=1.3)
+    h = affine.homography(0.0).copy()
+    h[2] = [tilt, 0.5 * tilt, 1.0]  # a perspective row; 0 gives the affine case
+    for motion in (affine, _FixedHomography(h)):
+        layer = Layer(tex, motion, border)
+        expected = _bilinear_reference(layer, shape)
+        got = render(Scene(Camera(shape[1], shape[0]), 1.0, layer, ()), 0.0)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
