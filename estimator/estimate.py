@@ -18,7 +18,7 @@ import numpy as np
 from estimator.losses.registry import LOSSES, available_losses, loss_options, make_loss
 from estimator.metrics import event_mask
 from estimator.representation import as_shape, select_window
-from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, dense_flow, dense_params
+from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, EVENT_START, dense_flow, dense_params
 from estimator.solvers.patch import estimate_patch_flow
 from estimator.units import to_velocity
 from estimator.window import Window, require_window
@@ -56,6 +56,9 @@ class FlowEstimate:
         window inside the image), and the solver's own entries: for dense
         those of :class:`~estimator.solvers.DenseResult`, for global
         ``global_flow`` ``[u, v]`` px per dt, ``loss`` and ``iterations``.
+    intensity : (H, W) float32 or None
+        The log intensity at ``window.end`` where the method estimates one
+        (``"reconstruction"``; up to a per-pixel offset events cannot see), else None.
     """
 
     flow: np.ndarray
@@ -63,6 +66,7 @@ class FlowEstimate:
     window: Window
     method: str
     info: dict[str, Any] = field(default_factory=dict)
+    intensity: np.ndarray | None = None
 
     @property
     def velocity(self) -> np.ndarray:
@@ -92,8 +96,10 @@ def estimate_flow(
     window : Window
         Reference time ``t0``, time-surface window ``tau`` and shift ``dt``, seconds.
     method : str
-        The loss: ``"surface_matching"`` (the paper's) or ``"variance"``
-        (contrast maximisation); with ``dense=False`` any registered loss.
+        The loss: ``"surface_matching"`` (the paper's), ``"variance"``
+        (contrast maximisation) or, dense only, ``"reconstruction"`` (joint intensity
+        and flow, :mod:`estimator.solvers.reconstruction`; its slices may reach back
+        before ``window.start``); with ``dense=False`` any registered loss.
     dense : bool
         True: a flow per pixel by the dense TV solver of ``method``
         (:func:`estimator.solvers.dense_flow`). False: one global flow for the
@@ -141,10 +147,18 @@ def estimate_flow(
 
     ev = select_window(events, (h, w), t_start=window.start, t_end=window.end)
     info: dict[str, Any] = {"solver": "dense" if dense else "global", "n_events": int(ev.t.shape[0])}
+    intensity = None
     if dense:
-        result = dense_flow(method, ev, (h, w), window, dense_params(method, **options))
+        params = dense_params(method, **options)
+        source = ev
+        if method in EVENT_START:
+            start = EVENT_START[method](window, params)
+            if start < window.start:
+                source = select_window(events, (h, w), t_start=start, t_end=window.end)
+        result = dense_flow(method, source, (h, w), window, params)
         flow = result.flow
         info.update(result.info)
+        intensity = getattr(result, "intensity", None)
     else:
         loss_keys = set(loss_options(method))
         loss = make_loss(method, ev, (h, w), window, **{k: v for k, v in options.items() if k in loss_keys})
@@ -152,4 +166,5 @@ def estimate_flow(
         flow = np.broadcast_to(patch.flow, (h, w, 2)).copy()
         info.update(global_flow=[float(c) for c in patch.flow], loss=patch.loss, iterations=patch.iterations)
     data_mask = event_mask(ev, (h, w), t_start=window.start, t_end=window.end)
-    return FlowEstimate(flow=flow, data_mask=data_mask, window=window, method=method, info=info)
+    return FlowEstimate(flow=flow, data_mask=data_mask, window=window, method=method, info=info,
+                        intensity=intensity)

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "COLOR_WHEEL", "LEGEND_NO_DATA_NOTE", "NO_DATA_COLOR", "color_wheel_legend", "flow_image_with_legend",
-    "flow_to_color", "quiver_plot",
+    "COLOR_WHEEL", "INTENSITY_PERCENTILES", "LEGEND_NO_DATA_NOTE", "NO_DATA_COLOR", "color_wheel_legend",
+    "flow_and_intensity_image", "flow_image_with_legend", "flow_to_color", "intensity_image", "quiver_plot",
 ]
 
 _WHEEL_SEGMENTS = (15, 6, 4, 11, 13, 6)
@@ -219,6 +219,65 @@ def flow_image_with_legend(
             image[top:top + swatch, x:x + swatch] = NO_DATA_COLOR
             x += swatch + m
         cv2.putText(image, text, (x, top + text_height), font, _LEGEND_FONT_SCALE, (0, 0, 0), 1, cv2.LINE_AA)
+    return image
+
+
+INTENSITY_PERCENTILES = (1.0, 99.0)
+"""Percentiles of the log intensity mapped to black and white by :func:`intensity_image`."""
+
+
+def intensity_image(log_intensity: Any) -> np.ndarray:
+    """A log-intensity image as grey levels, from its 1st (black) to its 99th percentile (white).
+
+    Parameters
+    ----------
+    log_intensity : (H, W) array_like of float
+        Log intensity (any offset; e.g. ``FlowEstimate.intensity``). NaNs are black.
+
+    Returns
+    -------
+    (H, W, 3) uint8
+        RGB grey.
+    """
+    image = np.asarray(log_intensity, dtype=np.float64)
+    if image.ndim != 2:
+        raise ValueError(f"log intensity must be an (H, W) array, got shape {image.shape}")
+    finite = np.isfinite(image)
+    if finite.any():
+        low, high = np.percentile(image[finite], INTENSITY_PERCENTILES)
+    else:
+        low = high = 0.0
+    scaled = (image - low) / (high - low) if high > low else np.zeros_like(image)
+    grey = np.round(255 * np.clip(np.nan_to_num(scaled, nan=0.0), 0.0, 1.0)).astype(np.uint8)
+    return np.repeat(grey[..., None], 3, axis=2)
+
+
+def flow_and_intensity_image(flow: Any, log_intensity: Any, mask: Any = None, **options: Any) -> np.ndarray:
+    """:func:`flow_image_with_legend` with :func:`intensity_image` to its right, a 4 px white gap between.
+
+    Parameters
+    ----------
+    flow : (H, W, 2) array_like
+        Flow in px per dt.
+    log_intensity : (H, W) array_like of float
+        The method's log intensity (same H, W).
+    mask : (H, W) bool, optional
+        Pixels with data, as :func:`flow_image_with_legend` takes it.
+    **options
+        Passed to :func:`flow_image_with_legend`.
+
+    Returns
+    -------
+    (H', W + L + 4 + W, 3) uint8
+    """
+    left = flow_image_with_legend(flow, mask, **options)
+    right = intensity_image(log_intensity)
+    if right.shape[:2] != np.shape(flow)[:2]:
+        raise ValueError(f"log intensity of shape {right.shape[:2]} does not match the flow's {np.shape(flow)[:2]}")
+    height = max(left.shape[0], right.shape[0])
+    image = np.full((height, left.shape[1] + 4 + right.shape[1], 3), 255, np.uint8)
+    image[:left.shape[0], :left.shape[1]] = left
+    image[:right.shape[0], left.shape[1] + 4:] = right
     return image
 
 

@@ -176,7 +176,8 @@ def test_method_specs_read_labels_variants_options_and_the_solver():
 @pytest.mark.parametrize(("text", "message"), [
     ("surface_matching,lambda_tv", r"'lambda_tv' is not KEY=VALUE"),
     ("variance,dense=maybe", "dense must be True or False"),
-    ("flow", r"unknown method 'flow' for dense=True; expected one of \['surface_matching', 'variance'\]"),
+    ("flow", r"unknown method 'flow' for dense=True; expected one of "
+             r"\['surface_matching', 'variance', 'reconstruction'\]"),
 ])
 def test_bad_method_specs_are_named(text, message):
     with pytest.raises(ValueError, match=message):

@@ -144,7 +144,8 @@ def test_two_runs_differ_only_in_their_times(built):
 def test_the_roles_are_found_by_what_the_methods_run():
     roles = method_roles(REPORT_METHODS)
     assert roles == {"default": f"surface_matching:{DEFAULT_DENSE_VARIANT}", "paper": "surface_matching:paper",
-                     "loss_default": f"surface_matching:{DEFAULT_SURFACE_VARIANT}", "variance": "variance"}
+                     "loss_default": f"surface_matching:{DEFAULT_SURFACE_VARIANT}", "variance": "variance",
+                     "reconstruction": "reconstruction"}
     assert REPORT_METHODS[0].label == roles["default"]
     mine = method_roles([method_spec("mine=surface_matching"), method_spec("v=variance,splat=gaussian")])
     assert mine["default"] == "mine" and "variance" not in mine  # the Gaussian splat plays no role

@@ -6,6 +6,8 @@
   ``DenseParams(variant=...)`` (:data:`estimator.representation.SURFACE_VARIANTS`).
 * :mod:`estimator.solvers.dense_variance`: the contrast-maximisation baseline made dense with
   the same TV term, by proximal gradient.
+* :mod:`estimator.solvers.reconstruction`: the Reconstruction baseline (Bardow et al., CVPR 2016),
+  log intensity and flow jointly over a window of time slices, by preconditioned primal-dual.
 * :mod:`estimator.solvers.tv`: the shared TV and primal-dual building blocks and pyramid helpers.
 
 All flows are in pixels per ``dt``. :func:`dense_flow` picks a dense solver by name and
@@ -24,15 +26,26 @@ from estimator.solvers.dense_surface_matching import (
 )
 from estimator.solvers.dense_variance import DenseVarianceParams, dense_variance_flow
 from estimator.solvers.patch import PatchResult, estimate_patch_flow, loss_landscape, patch_events
+from estimator.solvers.reconstruction import (
+    ReconstructionParams,
+    ReconstructionResult,
+    ReconstructionState,
+    reconstruction_flow,
+    reconstruction_start,
+)
 from estimator.window import Window
 
 __all__ = [
     "DENSE_METHODS",
     "DENSE_PARAMS",
+    "EVENT_START",
     "DenseParams",
     "DenseResult",
     "DenseVarianceParams",
     "PatchResult",
+    "ReconstructionParams",
+    "ReconstructionResult",
+    "ReconstructionState",
     "dense_flow",
     "dense_params",
     "dense_surface_matching_flow",
@@ -41,19 +54,29 @@ __all__ = [
     "loss_landscape",
     "patch_events",
     "prox_two_abs_linear",
+    "reconstruction_flow",
+    "reconstruction_start",
 ]
 
 DENSE_METHODS = {
     "surface_matching": dense_surface_matching_flow,
     "variance": dense_variance_flow,
+    "reconstruction": reconstruction_flow,
 }
-"""The dense solvers by name: the paper's method and the contrast-maximisation baseline."""
+"""The dense solvers by name: the paper's method, the contrast-maximisation baseline and the
+Reconstruction baseline (joint intensity and flow)."""
 
 DENSE_PARAMS = {
     "surface_matching": DenseParams,
     "variance": DenseVarianceParams,
+    "reconstruction": ReconstructionParams,
 }
 """The parameter class of each solver of :data:`DENSE_METHODS`, by the same names."""
+
+
+EVENT_START = {"reconstruction": reconstruction_start}
+"""Solvers whose events may start before ``window.start``: ``fn(window, params) -> start`` in s.
+The others use the events of ``(window.start, window.end]``."""
 
 
 def _check_method(method: str) -> None:
@@ -61,7 +84,7 @@ def _check_method(method: str) -> None:
         raise ValueError(f"unknown dense method {method!r}; expected one of {list(DENSE_METHODS)}")
 
 
-def dense_params(method: str, **options: Any) -> DenseParams | DenseVarianceParams:
+def dense_params(method: str, **options: Any) -> DenseParams | DenseVarianceParams | ReconstructionParams:
     """The parameters of the dense solver ``method`` with ``options`` replacing defaults.
 
     Parameters
@@ -74,7 +97,7 @@ def dense_params(method: str, **options: Any) -> DenseParams | DenseVariancePara
 
     Returns
     -------
-    DenseParams or DenseVarianceParams
+    DenseParams, DenseVarianceParams or ReconstructionParams
 
     Raises
     ------
@@ -94,7 +117,7 @@ def dense_params(method: str, **options: Any) -> DenseParams | DenseVariancePara
 
 def dense_flow(
     method: str, events: Any, shape: tuple[int, int], window: Window,
-    params: DenseParams | DenseVarianceParams | None = None,
+    params: DenseParams | DenseVarianceParams | ReconstructionParams | None = None,
 ) -> DenseResult:
     """Dense flow in px per ``dt`` at ``window.t0`` by the solver called ``method``.
 
@@ -103,17 +126,19 @@ def dense_flow(
     method : str
         A key of :data:`DENSE_METHODS`.
     events : object with ``x, y, t, p`` or tuple
-        Events in any order; those of ``(window.start, window.end]`` are used.
+        Events in any order; those of ``(window.start, window.end]`` are used (for a method
+        of :data:`EVENT_START`, those from its own start).
     shape : (H, W)
         Sensor size.
     window : Window
         Reference time, window and shift in seconds.
-    params : DenseParams or DenseVarianceParams, optional
+    params : DenseParams, DenseVarianceParams or ReconstructionParams, optional
         That solver's parameters (its defaults when None; see :func:`dense_params`).
 
     Returns
     -------
     DenseResult
+        For ``"reconstruction"`` a :class:`ReconstructionResult`, with the log intensity.
     """
     _check_method(method)
     return DENSE_METHODS[method](events, shape, window, params)

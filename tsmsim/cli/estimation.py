@@ -69,7 +69,12 @@ def add_commands(sub) -> None:
                            "line, increasing ('#' comments and blank lines skipped); every window must fit in "
                            "the recording (default: none)")
     p.add_argument("--method", choices=methods, default=methods[0],
-                   help=f"{methods[0]} (the paper's, default) or variance (the contrast-maximisation baseline)")
+                   help=f"{methods[0]} (the paper's, default), variance (the contrast-maximisation baseline) or "
+                        "reconstruction (Bardow et al.'s joint intensity and flow; its log intensity is saved "
+                        "in the flow file and drawn beside the flow by --png)")
+    p.add_argument("--slices", type=positive(int), default=None, metavar="K",
+                   help="reconstruction only: time slices of length dt in its window, which then spans "
+                        "K * dt ending at t0 + dt (default: (tau + dt) / dt, the other methods' events)")
     p.add_argument("--variant", choices=available_surface_variants(), default=None,
                    help=f"time-surface variant of surface_matching (default {DEFAULT_DENSE_VARIANT}; paper: the "
                         "paper's masked surfaces; see docs/method.md)")
@@ -108,7 +113,7 @@ def add_commands(sub) -> None:
                                         "(.h5, .hdf5, .npz)")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("demo", help="simulate the default scene and estimate its flow with both methods",
+    p = sub.add_parser("demo", help="simulate the default scene and estimate its flow with every method",
                        description="Simulate a scene, write events + ground truth + preview PNG, estimate "
                                    "dense flow with every method and print their errors side by side. The "
                                    "output folder is the demo's own: a later demo overwrites it.")
@@ -132,11 +137,32 @@ def _check_flow_outputs(args) -> None:
         check_output(args.png, inputs=inputs, force=args.force, suffixes=(".png",))
 
 
-def _write_flow_png(path, flow, mask) -> Path:
+def _write_flow_png(path, flow, mask, intensity=None) -> Path:
     from estimator.vis import flow_image_with_legend
     from tsmsim.vis import save_png
 
+    from estimator.vis import flow_and_intensity_image
+
+    if intensity is not None:
+        return save_png(path, flow_and_intensity_image(flow, intensity, mask=mask))
     return save_png(path, flow_image_with_legend(flow, mask=mask))
+
+
+def _estimate_reconstruction(events_path, window, options):
+    """One window of ``--method reconstruction``: reads the events of all its slices, keeps its intensity."""
+    from estimator import estimate_flow
+    from estimator.solvers import EVENT_START, dense_params
+    from tsmsim.evaluation import read_window
+    from tsmsim.io import read_events
+    from tsmsim.io.flow import FlowFile
+
+    events = read_window(events_path, window)  # refuses a window without events
+    start = EVENT_START["reconstruction"](window, dense_params("reconstruction", **options))
+    if start < window.start:
+        events = read_events(events_path, between=(start, window.end))
+    result = estimate_flow(events, events.shape, window, "reconstruction", **options)
+    return FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, "reconstruction",
+                    result.info, result.intensity)
 
 
 _SEQUENCE_ONLY = (("--start", "start", None), ("--end", "end", None), ("--png-dir", "png_dir", None),
@@ -153,7 +179,15 @@ def _cmd_estimate(args) -> int:
         if args.method != "surface_matching":
             raise ValueError(f"--variant {args.variant} applies to surface_matching only, not --method {args.method}")
         options["variant"] = args.variant
+    if args.slices is not None:
+        if args.method != "reconstruction":
+            raise ValueError(f"--slices {args.slices} applies to reconstruction only, not --method {args.method}")
+        if args.slices < 2:
+            raise ValueError(f"--slices must be at least 2, got {args.slices}")
+        options["n_slices"] = args.slices
     if args.t0 is None:
+        if args.slices is not None:  # a sequence's windows read the events of (t0 - tau, t0 + dt] only
+            raise ValueError(f"--slices {args.slices} applies to one window (--t0), not to flow sequences")
         return _estimate_sequence(args, options)
     for flag, name, unset in _SEQUENCE_ONLY:
         if getattr(args, name) != unset:
@@ -161,13 +195,16 @@ def _cmd_estimate(args) -> int:
                              f"not to one window at --t0 {args.t0:g}")
     window = window_of(args)
     _check_flow_outputs(args)
-    result = estimate_file(args.events, window, args.method, **options)
+    if args.method == "reconstruction":
+        result = _estimate_reconstruction(args.events, window, options)
+    else:
+        result = estimate_file(args.events, window, args.method, **options)
     out = write_flow(args.output, result)
     print(f"{args.method}: flow over ({window.t0:g}, {window.t0 + window.dt:g}) s in px per dt; "
           f"{result.data_mask.mean() * 100:.1f} % of pixels with data")
     print(f"wrote {out}")
     if args.png:
-        print(f"wrote {_write_flow_png(args.png, result.flow, result.data_mask)}")
+        print(f"wrote {_write_flow_png(args.png, result.flow, result.data_mask, result.intensity)}")
     return 0
 
 
@@ -384,9 +421,12 @@ def _cmd_demo(args) -> int:
     print(f"flow at t0={window.t0:g} s, tau={window.tau * 1e3:g} ms, dt={window.dt * 1e3:g} ms:")
     print(_metrics_header())
     for method in DENSE_METHODS:
-        result = estimate_file(events_path, window, method)
+        if method == "reconstruction":
+            result = _estimate_reconstruction(events_path, window, {})
+        else:
+            result = estimate_file(events_path, window, method)
         write_flow(out / f"{name}_{method}.npz", result)
-        _write_flow_png(out / f"{name}_{method}.png", result.flow, result.data_mask)
+        _write_flow_png(out / f"{name}_{method}.png", result.flow, result.data_mask, result.intensity)
         print(_metrics_row(method, evaluate_flow_file(result, events_path).metrics))
     print(METRICS_NOTE)
     print(f"flows and pictures in {out}/")

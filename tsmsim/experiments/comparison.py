@@ -80,8 +80,10 @@ class MethodSpec(NamedTuple):
 
 
 DEFAULT_METHODS = (MethodSpec("surface_matching", "surface_matching", {}),
-                   MethodSpec("variance", "variance", {}))
-"""The two methods at their defaults, dense."""
+                   MethodSpec("variance", "variance", {}),
+                   MethodSpec("reconstruction", "reconstruction", {}))
+"""The three methods of the paper's Table 1 at their defaults, dense: surface matching, the variance
+(contrast maximisation) and Reconstruction (Bardow et al., joint intensity and flow)."""
 
 
 def method_spec(text: str) -> MethodSpec:

@@ -104,14 +104,15 @@ REPORT_NOISE = ("none", "realistic")
 REPORT_METHODS = tuple(method_spec(text) for text in (
     *(f"surface_matching:{v}" for v in (DEFAULT_DENSE_VARIANT, *(v for v in SURFACE_VARIANTS
                                                                     if v != DEFAULT_DENSE_VARIANT))),
-    "variance", "variance,splat=gaussian"))
+    "variance", "variance,splat=gaussian", "reconstruction"))
 """The default methods, dense: every surface-matching variant (the dense solver's default first), the variance
-with its default bilinear splat and with the Gaussian splat; labelled by their :func:`method_spec` text."""
+with its default bilinear splat and with the Gaussian splat, and the Reconstruction baseline (Bardow et al.;
+some 25 s of CPU per 346 x 260 case on a 2-core machine); labelled by their :func:`method_spec` text."""
 
 REPORT_LANDSCAPE_SCENES = ("rectangle", "checkerboard", "brick", "grass")
 """The translating scenes whose landscapes the report draws: the paper's sequences."""
 
-ROLES = ("default", "paper", "loss_default", "variance")
+ROLES = ("default", "paper", "loss_default", "variance", "reconstruction")
 """The methods the per-scene table and the statements single out (:func:`method_roles`)."""
 
 REPORT_FILES = ("results.md", "comparison.md", "report.json")
@@ -238,7 +239,8 @@ def method_roles(methods: Iterable) -> dict[str, str]:
     (:data:`estimator.DEFAULT_DENSE_VARIANT`) and no other option; ``"paper"``: the same with
     ``variant="paper"``; ``"loss_default"``: the same with the losses' default
     (:data:`estimator.DEFAULT_SURFACE_VARIANT`); ``"variance"``: the dense variance with no option but
-    the default splat. One method can play several roles (today the default is the paper's).
+    the default splat; ``"reconstruction"``: the Reconstruction baseline with no option. One method can
+    play several roles (today the default is the paper's).
     """
     roles: dict[str, str] = {}
     for spec in (MethodSpec(*m) for m in methods):
@@ -249,6 +251,8 @@ def method_roles(methods: Iterable) -> dict[str, str]:
                                               ("loss_default", DEFAULT_SURFACE_VARIANT)) if variant == name}
         elif spec.dense and spec.method == "variance" and spec.options in ({}, {"splat": DEFAULT_SPLAT}):
             played = {"variance"}
+        elif spec.dense and spec.method == "reconstruction" and not spec.options:
+            played = {"reconstruction"}
         for role in played:
             roles.setdefault(role, spec.label)
     return {role: roles[role] for role in ROLES if role in roles}
@@ -644,6 +648,16 @@ def _variance_scenes(rows: list[Row], default: str, variance: str) -> Statement:
                      f"{len(_scenes_of(rows))} scenes: {listed}.", None, {"scenes": scenes})
 
 
+def _reconstruction_scenes(rows: list[Row], default: str, reconstruction: str) -> Statement:
+    mine, theirs = _aee(rows, default), _aee(rows, reconstruction)
+    cases = sorted(c for c in mine.keys() & theirs.keys())
+    better = [c for c in cases if theirs[c] < mine[c]]
+    listed = ", ".join(f"{s} ({n})" for s, n in better) or "none"
+    return Statement("reconstruction_beats_default",
+                     f"Reconstruction (Bardow et al.) beats the default in {len(better)} of {len(cases)} cases: "
+                     f"{listed}.", None, {"cases": [list(c) for c in better]})
+
+
 def _against_reference(rows: list[Row], default: str, reference: str) -> list[Statement]:
     summary = {(s.label, s.noise): s for s in summarize(rows, reference)}
     ratios = {n: summary[(default, n)].median_ratio_to_reference for n in [*_noises(rows), ALL_NOISE]}
@@ -758,6 +772,8 @@ def statements(rows: list[Row], methods: Iterable, landscapes: Sequence[Landscap
     out: list[Statement | None] = []
     if default and variance:
         out += [*_beats_variance(rows, default, variance), _variance_scenes(rows, default, variance)]
+    if default and roles.get("reconstruction"):
+        out.append(_reconstruction_scenes(rows, default, roles["reconstruction"]))
     if default and has_reference:
         out += _against_reference(rows, default, reference)
     if default:

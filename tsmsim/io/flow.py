@@ -10,6 +10,8 @@ Keys (``.npy`` members of a deflate-compressed zip, readable with ``np.load``)::
     t0, tau, dt     ()        float64  the window, s
     method          ()        str      the estimator ("surface_matching", "variance", ...)
     info_json       ()        str      the solver's facts as JSON
+    intensity       (H, W)    float32  optional: the log intensity at t0 + dt of a method that
+                                       estimates one ("reconstruction"), up to a per-pixel offset
 
 Files are written atomically (a temporary name, then a rename) and read
 back exactly: every array bit for bit, ``info`` as JSON gives it back (tuples
@@ -89,6 +91,9 @@ class FlowFile:
     info : dict
         Facts from the solver (iterations, timings, ...), stored as JSON:
         numbers, strings, lists, dicts, numpy scalars and arrays.
+    intensity : (H, W) array_like of float or None
+        The method's log intensity at ``t0 + dt`` (default None: the method gives none),
+        stored as float32.
 
     Raises
     ------
@@ -104,6 +109,7 @@ class FlowFile:
     dt: float
     method: str
     info: dict
+    intensity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         flow = np.asarray(self.flow)
@@ -127,6 +133,12 @@ class FlowFile:
             raise ValueError(f"method must be the estimator's name (a non-empty str), got {self.method!r}")
         if not isinstance(self.info, dict):
             raise ValueError(f"info must be a dict, got {type(self.info).__name__}")
+        if self.intensity is not None:
+            intensity = np.asarray(self.intensity)
+            if intensity.dtype.kind not in "fiu" or intensity.shape != flow.shape[:2]:
+                raise ValueError(f"intensity must be a float array of shape {flow.shape[:2]} (H, W of the flow) "
+                                 f"in log units, or None, got {intensity.dtype} of shape {intensity.shape}")
+            object.__setattr__(self, "intensity", intensity.astype(np.float32))
         object.__setattr__(self, "flow", flow.astype(np.float64))
         object.__setattr__(self, "data_mask", mask)
         for name, value in times.items():
@@ -144,6 +156,9 @@ class FlowFile:
             return NotImplemented
         return (np.array_equal(self.flow, other.flow, equal_nan=True)
                 and np.array_equal(self.data_mask, other.data_mask)
+                and ((self.intensity is None and other.intensity is None)
+                     or (self.intensity is not None and other.intensity is not None
+                         and np.array_equal(self.intensity, other.intensity, equal_nan=True)))
                 and (self.t0, self.tau, self.dt, self.method, self.info)
                 == (other.t0, other.tau, other.dt, other.method, other.info))
 
@@ -183,6 +198,7 @@ def write_flow(path: str | os.PathLike, result: FlowFile) -> Path:
         raise ValueError(f"cannot write {path}: info must be JSON-serialisable: {err}") from None
     with np.errstate(over="ignore"):  # a velocity beyond float32 is stored as inf; flow is exact anyway
         velocity = result.velocity.astype(np.float32)
+    extra = {} if result.intensity is None else {"intensity": result.intensity}
     target = AtomicTarget(path)
     try:
         with open(target.temp, "wb") as handle:
@@ -190,7 +206,7 @@ def write_flow(path: str | os.PathLike, result: FlowFile) -> Path:
                 handle, format=np.str_(FLOW_FORMAT), format_version=np.int64(FLOW_FORMAT_VERSION),
                 flow=result.flow, velocity=velocity, data_mask=result.data_mask,
                 t0=np.float64(result.t0), tau=np.float64(result.tau), dt=np.float64(result.dt),
-                method=np.str_(result.method), info_json=np.str_(info_json),
+                method=np.str_(result.method), info_json=np.str_(info_json), **extra,
             )
     except OSError as err:
         target.discard()
@@ -264,12 +280,13 @@ def read_flow(path: str | os.PathLike) -> FlowFile:
             raise ValueError(f"{path}: key 'flow' must be float (px per dt), got {flow.dtype}")
         t0, tau, dt = (_scalar(archive, key, path, "fiu") for key in ("t0", "tau", "dt"))
         method, info_json = (_scalar(archive, key, path, "U") for key in ("method", "info_json"))
+        intensity = _member(archive, "intensity", path) if "intensity" in archive.files else None
     try:
         info = json.loads(info_json)
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: key 'info_json' is not valid JSON: {err}") from None
     try:
-        return FlowFile(flow, data_mask, t0, tau, dt, method, info)
+        return FlowFile(flow, data_mask, t0, tau, dt, method, info, intensity)
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
 
