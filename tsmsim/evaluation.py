@@ -84,7 +84,8 @@ def estimate_file(events_path: str | os.PathLike, window: Window, method: str = 
 
 def _estimate_events(events: Events, window: Window, method: str, options: dict) -> FlowFile:
     result = estimate_flow(events, events.shape, window, method=method, **options)
-    return FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, method, result.info)
+    return FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, method, result.info,
+                    result.intensity)
 
 
 @dataclass(frozen=True)

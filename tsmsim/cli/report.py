@@ -45,7 +45,8 @@ def add_commands(sub) -> None:
                    help=f"noise settings (default {' '.join(REPORT_NOISE)})")
     p.add_argument("--methods", nargs="+", metavar="SPEC", default=[m.label for m in REPORT_METHODS],
                    help="methods as [LABEL=]METHOD[:VARIANT][,KEY=VALUE]..., dense unless dense=False (default: "
-                        "every surface-matching variant, the variance and the variance with splat=gaussian: "
+                        "every surface-matching variant, the variance, the variance with splat=gaussian and "
+                        "Reconstruction: "
                         + " ".join(m.label for m in REPORT_METHODS) + ")")
     p.add_argument("--landscape-scenes", nargs="*", metavar="SCENE", default=list(REPORT_LANDSCAPE_SCENES),
                    help="translating scenes whose landscapes to draw, noise-free; none if given without a "
