@@ -18,7 +18,7 @@ import numpy as np
 from estimator.losses.registry import LOSSES, available_losses, loss_options, make_loss
 from estimator.metrics import event_mask
 from estimator.representation import as_shape, select_window
-from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, EVENT_START, dense_flow, dense_params
+from estimator.solvers import DENSE_METHODS, DENSE_PARAMS, EVENT_START, WARM_STARTS, dense_flow, dense_params
 from estimator.solvers.patch import estimate_patch_flow
 from estimator.units import to_velocity
 from estimator.window import Window, require_window
@@ -59,6 +59,9 @@ class FlowEstimate:
     intensity : (H, W) float32 or None
         The log intensity at ``window.end`` where the method estimates one
         (``"reconstruction"``; up to a per-pixel offset events cannot see), else None.
+    state : object or None
+        For a method of :data:`~estimator.solvers.WARM_STARTS`, what the next window's
+        :func:`estimate_flow` takes as ``warm_start``; else None.
     """
 
     flow: np.ndarray
@@ -67,6 +70,7 @@ class FlowEstimate:
     method: str
     info: dict[str, Any] = field(default_factory=dict)
     intensity: np.ndarray | None = None
+    state: Any = None
 
     @property
     def velocity(self) -> np.ndarray:
@@ -82,7 +86,7 @@ def _accepted_options(method: str, dense: bool) -> list[str]:
 
 def estimate_flow(
     events: Any, shape: tuple[int, int], window: Window, method: str = "surface_matching", *,
-    dense: bool = True, **options: Any,
+    dense: bool = True, warm_start: Any = None, **options: Any,
 ) -> FlowEstimate:
     """Estimate the flow at ``window.t0`` from the events of the window.
 
@@ -105,6 +109,10 @@ def estimate_flow(
         (:func:`estimator.solvers.dense_flow`). False: one global flow for the
         whole image by the patch solver (:func:`estimator.solvers.estimate_patch_flow`),
         broadcast to every pixel.
+    warm_start : optional
+        The ``state`` of the previous window's estimate, for a dense method of
+        :data:`~estimator.solvers.WARM_STARTS` (``"reconstruction"``): its solver starts
+        from that solution shifted to this window. None: a cold start.
     **options
         With ``dense=True``: fields of the solver's parameters
         (:data:`~estimator.solvers.DENSE_PARAMS`, e.g. ``lambda_tv``, the
@@ -123,7 +131,8 @@ def estimate_flow(
     ------
     ValueError
         For an unknown ``method`` (listing those available for this ``dense``),
-        a bad shape or a bad option value.
+        a bad shape or a bad option value, or a ``warm_start`` for a method that
+        takes none.
     TypeError
         If ``window`` is not a :class:`~estimator.window.Window`, or for an
         unknown option (naming it and listing the accepted ones).
@@ -139,6 +148,9 @@ def estimate_flow(
     if method not in registry:
         known = list(DENSE_METHODS) if dense else available_losses()
         raise ValueError(f"unknown method {method!r} for dense={dense}; expected one of {known}")
+    if warm_start is not None and not (dense and method in WARM_STARTS):
+        raise ValueError(f"method {method!r} (dense={dense}) takes no warm_start; dense methods that do: "
+                         f"{sorted(WARM_STARTS)}")
     accepted = _accepted_options(method, dense)
     unknown = sorted(set(options) - set(accepted))
     if unknown:
@@ -147,7 +159,7 @@ def estimate_flow(
 
     ev = select_window(events, (h, w), t_start=window.start, t_end=window.end)
     info: dict[str, Any] = {"solver": "dense" if dense else "global", "n_events": int(ev.t.shape[0])}
-    intensity = None
+    intensity = state = None
     if dense:
         params = dense_params(method, **options)
         source = ev
@@ -155,10 +167,11 @@ def estimate_flow(
             start = EVENT_START[method](window, params)
             if start < window.start:
                 source = select_window(events, (h, w), t_start=start, t_end=window.end)
-        result = dense_flow(method, source, (h, w), window, params)
+        result = dense_flow(method, source, (h, w), window, params, state=warm_start)
         flow = result.flow
         info.update(result.info)
         intensity = getattr(result, "intensity", None)
+        state = getattr(result, "state", None)
     else:
         loss_keys = set(loss_options(method))
         loss = make_loss(method, ev, (h, w), window, **{k: v for k, v in options.items() if k in loss_keys})
@@ -167,4 +180,4 @@ def estimate_flow(
         info.update(global_flow=[float(c) for c in patch.flow], loss=patch.loss, iterations=patch.iterations)
     data_mask = event_mask(ev, (h, w), t_start=window.start, t_end=window.end)
     return FlowEstimate(flow=flow, data_mask=data_mask, window=window, method=method, info=info,
-                        intensity=intensity)
+                        intensity=intensity, state=state)

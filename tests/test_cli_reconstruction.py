@@ -74,3 +74,35 @@ def test_a_flow_sequence_runs_reconstruction_window_by_window(events_file, tmp_p
     assert sequence.method == "reconstruction" and len(sequence.t0) >= 2
     first = estimate_flow(read_events(events_file), SHAPE, Window(float(sequence.t0[0])), "reconstruction")
     np.testing.assert_array_equal(sequence.window(0).flow, first.flow.astype(np.float32))  # stored as float32
+
+
+def test_a_sequence_warm_starts_each_chain_and_gives_the_same_flows_on_any_number_of_workers(events_file):
+    """Windows of one chain start from the one before (the solver says so), the first of each chain cold;
+    each warm window equals its estimate_flow with the previous state; 1 and 2 workers agree bit for bit."""
+    from tsmsim.evaluation import WARM_CHAIN, estimate_sequence
+
+    times = [0.06 + 0.005 * i for i in range(WARM_CHAIN + 2)]  # two chains: 8 windows and 2
+    one = list(estimate_sequence(events_file, times, method="reconstruction", workers=1))
+    assert [f.info["warm_start"] for f in one] == [i % WARM_CHAIN != 0 for i in range(len(times))]
+    from tsmsim.io import read_events
+
+    state = None
+    for t0, flow in zip(times[:3], one[:3]):
+        window = Window(t0)
+        direct = estimate_flow(read_events(events_file, between=(window.start, window.end)), SHAPE, window,
+                               "reconstruction", warm_start=state)
+        np.testing.assert_array_equal(flow.flow, direct.flow)
+        state = direct.state
+    two = list(estimate_sequence(events_file, times, method="reconstruction", workers=2))
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a.flow, b.flow)
+        np.testing.assert_array_equal(a.intensity, b.intensity)
+
+
+def test_a_warm_start_is_refused_by_a_method_that_takes_none(events_file):
+    from tsmsim.io import read_events
+
+    events = read_events(events_file, between=(WINDOW.start, WINDOW.end))
+    state = estimate_flow(events, SHAPE, WINDOW, "reconstruction").state
+    with pytest.raises(ValueError, match="method 'variance' \\(dense=True\\) takes no warm_start"):
+        estimate_flow(events, SHAPE, WINDOW, "variance", warm_start=state)

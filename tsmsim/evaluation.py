@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from estimator import DEFAULT_DT, DEFAULT_TAU, FlowMetrics, Window, estimate_flow, evaluate_flow, event_mask
+from estimator.solvers import WARM_STARTS
 from tsmsim.events import Events
 from tsmsim.executor import default_workers, run_tasks
 from tsmsim.io import describe_events, read_events, read_ground_truth, read_metadata
@@ -33,13 +34,19 @@ from tsmsim.io.flow import FlowFile
 from tsmsim.io.flow_sequence import FlowSequence
 
 __all__ = [
-    "Evaluation", "FlowTruth", "SequenceEvaluation", "SequenceTimes", "WindowError", "WindowTask", "check_times",
-    "estimate_file", "estimate_sequence", "estimate_window", "evaluate_flow_file", "evaluate_sequence",
+    "ChainTask", "Evaluation", "FlowTruth", "SequenceEvaluation", "SequenceTimes", "WindowError", "WindowTask",
+    "check_times", "estimate_chain", "estimate_file", "estimate_sequence", "estimate_window", "evaluate_flow_file", "evaluate_sequence",
     "flow_truth", "ground_truth_displacement", "read_window", "recording_span", "times_every",
 ]
 
 TIME_MATCH_TOLERANCE = 1e-9
 """Seconds within which a stored ground-truth time counts as the window's own."""
+
+WARM_CHAIN = 8
+"""Windows per task of :func:`estimate_sequence` for a method that warm-starts
+(:data:`estimator.solvers.WARM_STARTS`): each window of a chain starts from the
+solution of the one before, and chains run in parallel. A fixed length, so that
+the flows do not depend on the number of workers."""
 
 
 class WindowError(ValueError):
@@ -83,9 +90,15 @@ def estimate_file(events_path: str | os.PathLike, window: Window, method: str = 
 
 
 def _estimate_events(events: Events, window: Window, method: str, options: dict) -> FlowFile:
-    result = estimate_flow(events, events.shape, window, method=method, **options)
-    return FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, method, result.info,
+    return _estimate_warm(events, window, method, options, None)[0]
+
+
+def _estimate_warm(events: Events, window: Window, method: str, options: dict, state: Any) -> tuple[FlowFile, Any]:
+    """The window's flow file and the solver's state for the next window (None for most methods)."""
+    result = estimate_flow(events, events.shape, window, method=method, warm_start=state, **options)
+    flow = FlowFile(result.flow, result.data_mask, window.t0, window.tau, window.dt, method, result.info,
                     result.intensity)
+    return flow, result.state
 
 
 @dataclass(frozen=True)
@@ -364,16 +377,48 @@ def estimate_window(task: WindowTask) -> FlowFile:
     end a run over a whole recording; :func:`estimate_file` refuses such a
     window instead).
     """
-    if task.numba_threads is not None:
+    _set_threads(task.numba_threads)
+    return _sequence_window(task.events_path, task.window, task.method, task.options, None)[0]
+
+
+@dataclass(frozen=True)
+class ChainTask:
+    """Consecutive windows of :func:`estimate_sequence` run in order, each warm-started from the one before.
+
+    Attributes as :class:`WindowTask`'s, with ``windows`` (a tuple of Window, in time order) for ``window``.
+    """
+
+    events_path: str
+    windows: tuple[Window, ...]
+    method: str
+    options: dict = field(default_factory=dict)
+    numba_threads: int | None = None
+
+
+def estimate_chain(task: ChainTask) -> list[FlowFile]:
+    """The flows of a :class:`ChainTask`'s windows, in order; a window without events (see
+    :func:`estimate_window`) gives zero flow and the next one starts cold."""
+    _set_threads(task.numba_threads)
+    flows, state = [], None
+    for window in task.windows:
+        flow, state = _sequence_window(task.events_path, window, task.method, task.options, state)
+        flows.append(flow)
+    return flows
+
+
+def _set_threads(numba_threads: int | None) -> None:
+    if numba_threads is not None:
         import numba
 
-        numba.set_num_threads(max(1, min(task.numba_threads, numba.config.NUMBA_NUM_THREADS)))
-    window = task.window
-    events = read_events(task.events_path, between=(window.start, window.end))
+        numba.set_num_threads(max(1, min(numba_threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+def _sequence_window(events_path: str, window: Window, method: str, options: dict, state: Any) -> tuple[FlowFile, Any]:
+    events = read_events(events_path, between=(window.start, window.end))
     if not len(events):
         return FlowFile(np.zeros((*events.shape, 2)), np.zeros(events.shape, bool), window.t0, window.tau,
-                        window.dt, task.method, {"solver": "none", "n_events": 0})
-    return _estimate_events(events, window, task.method, task.options)
+                        window.dt, method, {"solver": "none", "n_events": 0}), None
+    return _estimate_warm(events, window, method, options, state)
 
 
 def estimate_sequence(events_path: str | os.PathLike, times: Iterable[float], *, tau: float = DEFAULT_TAU,
@@ -407,7 +452,9 @@ def estimate_sequence(events_path: str | os.PathLike, times: Iterable[float], *,
     FlowFile
         The flow of each time, in px per ``dt``, in the order of ``times``,
         the same whatever ``workers`` and ``scheduler`` are. A window without
-        events: see :func:`estimate_window`.
+        events: see :func:`estimate_window`. A method that warm-starts
+        (Reconstruction) runs chains of :data:`WARM_CHAIN` windows, each
+        window starting from the one before (:func:`estimate_chain`).
 
     Raises
     ------
@@ -421,7 +468,14 @@ def estimate_sequence(events_path: str | os.PathLike, times: Iterable[float], *,
     if scheduler is None and workers != 1:
         n_workers = default_workers() if workers is None else workers
         threads = max(1, default_workers() // max(1, n_workers))
-    tasks = (WindowTask(path, window, method, dict(options or {}), threads) for window in windows)
+    options = dict(options or {})
+    if method in WARM_STARTS:
+        chains = (ChainTask(path, tuple(windows[i:i + WARM_CHAIN]), method, options, threads)
+                  for i in range(0, len(windows), WARM_CHAIN))
+        for _, flows in run_tasks(estimate_chain, chains, workers=workers, scheduler=scheduler, ordered=True):
+            yield from flows
+        return
+    tasks = (WindowTask(path, window, method, options, threads) for window in windows)
     for _, flow in run_tasks(estimate_window, tasks, workers=workers, scheduler=scheduler, ordered=True):
         yield flow
 

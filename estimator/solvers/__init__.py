@@ -39,6 +39,7 @@ __all__ = [
     "DENSE_METHODS",
     "DENSE_PARAMS",
     "EVENT_START",
+    "WARM_STARTS",
     "DenseParams",
     "DenseResult",
     "DenseVarianceParams",
@@ -73,6 +74,10 @@ DENSE_PARAMS = {
 }
 """The parameter class of each solver of :data:`DENSE_METHODS`, by the same names."""
 
+
+WARM_STARTS = frozenset({"reconstruction"})
+"""Solvers that start from the previous window's solution when given its ``state``
+(:func:`dense_flow`'s ``state``; a sequence passes it from window to window)."""
 
 EVENT_START = {"reconstruction": reconstruction_start}
 """Solvers whose events may start before ``window.start``: ``fn(window, params) -> start`` in s.
@@ -117,7 +122,7 @@ def dense_params(method: str, **options: Any) -> DenseParams | DenseVariancePara
 
 def dense_flow(
     method: str, events: Any, shape: tuple[int, int], window: Window,
-    params: DenseParams | DenseVarianceParams | ReconstructionParams | None = None,
+    params: DenseParams | DenseVarianceParams | ReconstructionParams | None = None, *, state: Any = None,
 ) -> DenseResult:
     """Dense flow in px per ``dt`` at ``window.t0`` by the solver called ``method``.
 
@@ -134,11 +139,24 @@ def dense_flow(
         Reference time, window and shift in seconds.
     params : DenseParams, DenseVarianceParams or ReconstructionParams, optional
         That solver's parameters (its defaults when None; see :func:`dense_params`).
+    state : optional
+        For a method of :data:`WARM_STARTS`: the ``state`` of the previous window's
+        result, a warm start (ignored by the solver where the windows do not line up).
 
     Returns
     -------
     DenseResult
-        For ``"reconstruction"`` a :class:`ReconstructionResult`, with the log intensity.
+        For ``"reconstruction"`` a :class:`ReconstructionResult`, with the log intensity
+        and the ``state`` for the next window.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method, or a ``state`` given to a method that takes none.
     """
     _check_method(method)
-    return DENSE_METHODS[method](events, shape, window, params)
+    if state is None:
+        return DENSE_METHODS[method](events, shape, window, params)
+    if method not in WARM_STARTS:
+        raise ValueError(f"dense method {method!r} takes no warm-start state; those that do: {sorted(WARM_STARTS)}")
+    return DENSE_METHODS[method](events, shape, window, params, state=state)
