@@ -156,3 +156,20 @@ def test_files_that_are_not_flow_sequences_are_refused_naming_them(tmp_path):
         read_flow_sequence(newer)
     with pytest.raises(IndexError, match="window index 1 is outside the 1 windows"):
         read_flow_sequence(write_flow_sequence(tmp_path / "h.h5", [a_window(0)]))[1]
+
+
+def test_intensities_come_back_per_window_and_a_window_without_one_reads_none(tmp_path):
+    rng = np.random.default_rng(3)
+    logs = [rng.normal(0.0, 0.3, (5, 7)).astype(np.float32) for _ in range(3)]
+    windows = [a_window(0), a_window(1, intensity=logs[0]), a_window(2), a_window(3, intensity=logs[1])]
+    path = write_flow_sequence(tmp_path / "i.h5", windows)
+    sequence = read_flow_sequence(path)
+    got = [sequence.window(k).intensity for k in range(4)]
+    assert got[0] is None and got[2] is None  # before the first intensity, and between two
+    np.testing.assert_array_equal(got[1], logs[0])
+    np.testing.assert_array_equal(got[3], logs[1])
+    with h5py.File(path) as file:
+        assert file["intensity"].shape == (4, 5, 7) and file["intensity"].dtype == np.float32
+    plain = write_flow_sequence(tmp_path / "p.h5", [a_window(0), a_window(1)])
+    with h5py.File(plain) as file:
+        assert "intensity" not in file  # the optional dataset only where a method gave one

@@ -13,6 +13,8 @@ time, and read back a window at a time::
     /t0                 (N,)         float64  reference time of each window, s,
                         strictly increasing
     /window_info_json   (N,)         utf-8    the solver's facts per window, JSON
+    /intensity          (N, H, W)    float32  optional: the method's log intensity at
+                        t0 + dt (Reconstruction), NaN for a window without one
 
 Every window has the same ``tau``, ``dt`` and ``method``; ``info_json`` holds
 the facts of the whole run (the event file, the solver options). The image
@@ -72,6 +74,8 @@ _DATASET_ATTRS = {
     "data_mask": {"definition": "True where the events of (t0 - tau, t0 + dt] gave the solver data"},
     "t0": {"unit": "s", "definition": "reference time of each window, strictly increasing"},
     "window_info_json": {"definition": "the solver's facts for each window, JSON"},
+    "intensity": {"unit": "log intensity", "definition": "the method's log intensity at t0 + dt, indexed [n, y, x], "
+                  "up to a per-pixel offset; NaN for a window without one"},
 }
 
 
@@ -161,6 +165,13 @@ class FlowSequenceWriter:
             dataset = self._file.create_dataset(name, maxshape=(None,) + layout["shape"][1:], **layout)
             dataset.attrs.update(_DATASET_ATTRS[name])
 
+    def _create_intensity(self) -> None:
+        """The optional intensity dataset, made at the first window that has one; the windows before read NaN."""
+        h, w = self.height, self.width
+        dataset = self._file.create_dataset("intensity", shape=(self._n, h, w), maxshape=(None, h, w),
+                                            dtype=np.float32, chunks=(1, h, w), fillvalue=np.nan, **COMPRESSION)
+        dataset.attrs.update(_DATASET_ATTRS["intensity"])
+
     def _close_file(self) -> None:
         file = getattr(self, "_file", None)
         if file is not None and file.id.valid:
@@ -211,11 +222,16 @@ class FlowSequenceWriter:
         with np.errstate(over="ignore"):  # beyond float32 becomes inf, as the .npz velocity does
             values = flow.flow.astype(np.float32)
         try:
-            for name, value in (("flow", values), ("data_mask", flow.data_mask), ("t0", flow.t0),
-                                ("window_info_json", info_json)):
+            rows = [("flow", values), ("data_mask", flow.data_mask), ("t0", flow.t0), ("window_info_json", info_json)]
+            if flow.intensity is not None and "intensity" not in self._file:
+                self._create_intensity()
+            if "intensity" in self._file:  # earlier or later windows without one keep the fill value, NaN
+                rows.append(("intensity", flow.intensity))
+            for name, value in rows:
                 dataset = self._file[name]
                 dataset.resize(self._n + 1, axis=0)
-                dataset[self._n] = value
+                if value is not None:
+                    dataset[self._n] = value
         except OSError as err:
             self._open = False
             self._close_file()
@@ -375,7 +391,8 @@ class FlowSequence:
         -------
         FlowFile
             ``flow`` as stored (float32 values, as float64), ``data_mask``,
-            this window's ``t0`` and info.
+            this window's ``t0`` and info, and its ``intensity`` where the
+            sequence stores one for it (else None).
 
         Raises
         ------
@@ -389,14 +406,17 @@ class FlowSequence:
         with _open(self.path) as file:
             try:
                 flow, mask, info_json = (file[name][index] for name in ("flow", "data_mask", "window_info_json"))
+                intensity = file["intensity"][index] if "intensity" in file else None
             except OSError as err:
                 raise ValueError(f"{self.path}: window {index} cannot be read: {err}") from None
+        if intensity is not None and np.isnan(intensity).all():
+            intensity = None
         try:
             info = json.loads(info_json)
         except json.JSONDecodeError as err:
             raise ValueError(f"{self.path}: window_info_json[{index}] is not valid JSON: {err}") from None
         try:
-            return FlowFile(flow, mask, float(self.t0[index]), self.tau, self.dt, self.method, info)
+            return FlowFile(flow, mask, float(self.t0[index]), self.tau, self.dt, self.method, info, intensity)
         except ValueError as err:
             raise ValueError(f"{self.path}: window {index}: {err}") from None
 
@@ -454,9 +474,11 @@ def read_flow_sequence(path: str | os.PathLike) -> FlowSequence:
         n = t0.shape[0] if t0.ndim == 1 else -1
         expected = {"flow": (n, *shape, 2), "data_mask": (n, *shape), "t0": (n,), "window_info_json": (n,)}
         kinds = {"flow": "f", "data_mask": "b", "t0": "f", "window_info_json": "O"}
+        if "intensity" in file:  # optional
+            expected["intensity"], kinds["intensity"] = (n, *shape), "f"
         for name, want in expected.items():
             got = file[name]
-            if got.shape != want or got.dtype.kind != kinds[name]:
+            if not isinstance(got, h5py.Dataset) or got.shape != want or got.dtype.kind != kinds[name]:
                 raise ValueError(f"{path}: dataset '{name}' must be {kinds[name]!r}-kind of shape {want}, "
                                  f"got {got.dtype} of shape {got.shape}")
         tau, dt = float(attrs["tau"]), float(attrs["dt"])
