@@ -35,6 +35,7 @@ __all__ = [
     "compute_ground_truth",
     "displacement_between",
     "event_flow_truth",
+    "event_window_interval",
     "layer_displacement",
     "max_speed",
     "velocity_at",
@@ -251,6 +252,31 @@ RENDER_INTERVAL_SAMPLES = 12
 """Speed samples over the window from which :func:`event_flow_truth` derives its default ``render_interval``."""
 
 
+def event_window_interval(renderer: Renderer, t0: float, tau: float, dt: float, latest: np.ndarray | None,
+                          render_interval: float | None) -> float:
+    """Check the arguments of an event truth (:func:`event_flow_truth`, or a renderer's own) and resolve its
+    ``render_interval`` (s): as given, or the longest gap the default sampling leaves in the window.
+
+    Raises
+    ------
+    ValueError
+        ``tau`` or ``dt`` not > 0, ``render_interval`` < 0, or ``latest`` not of the sensor's shape.
+    """
+    if not (tau > 0 and dt > 0):
+        raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
+    if render_interval is None:
+        from tsmsim.sensor.sampling import SamplingConfig, longest_step
+
+        render_interval = longest_step(renderer.max_speed, t0 - tau, t0 + dt, SamplingConfig(),
+                                       sample_period=(tau + dt) / (RENDER_INTERVAL_SAMPLES - 1))
+    if not render_interval >= 0:
+        raise ValueError(f"render_interval must be >= 0 s, got {render_interval!r}")
+    h, w = renderer.shape
+    if latest is not None and np.shape(latest) != (h, w):
+        raise ValueError(f"latest must have the sensor shape {(h, w)}, got {np.shape(latest)}")
+    return float(render_interval)
+
+
 def event_flow_truth(renderer: Renderer, t0: float, tau: float, dt: float,
                      latest: np.ndarray | None = None, *,
                      render_interval: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -293,18 +319,8 @@ def event_flow_truth(renderer: Renderer, t0: float, tau: float, dt: float,
     if not isinstance(renderer, PlanarRenderer) and hasattr(renderer, "event_flow_truth"):
         return renderer.event_flow_truth(t0, tau, dt, latest, render_interval=render_interval)
     renderer = _planar(renderer, "event_flow_truth")
-    if not (tau > 0 and dt > 0):
-        raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
-    if render_interval is None:
-        from tsmsim.sensor.sampling import SamplingConfig, longest_step
-
-        render_interval = longest_step(renderer.max_speed, t0 - tau, t0 + dt, SamplingConfig(),
-                                       sample_period=(tau + dt) / (RENDER_INTERVAL_SAMPLES - 1))
-    if not render_interval >= 0:
-        raise ValueError(f"render_interval must be >= 0 s, got {render_interval!r}")
+    render_interval = event_window_interval(renderer, t0, tau, dt, latest, render_interval)
     h, w = renderer.shape
-    if latest is not None and np.shape(latest) != (h, w):
-        raise ValueError(f"latest must have the sensor shape {(h, w)}, got {np.shape(latest)}")
     t0, t1 = float(t0), float(t0 + dt)
     disp, mask = planar_displacement(renderer, t0, t1)
     layer0, clear0 = visible_layer(renderer, t0)

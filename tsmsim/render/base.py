@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Renderer"]
+__all__ = ["Renderer", "speed_at_three_times"]
 
 
 @runtime_checkable
@@ -66,3 +66,18 @@ class Renderer(Protocol):
         the step stays within its displacement budget.
         """
         ...
+
+
+def speed_at_three_times(max_speed, t0: float, t1: float) -> float:
+    """The largest of ``max_speed(t)`` (px/s) at ``t0``, the midpoint and ``t1`` (s): the interval bound
+    the project's renderers offer as :meth:`Renderer.speed_bound` (each says when it holds).
+
+    Raises
+    ------
+    ValueError
+        ``t0`` or ``t1`` is not finite, or ``t1 < t0``.
+    """
+    t0, t1 = float(t0), float(t1)
+    if not (np.isfinite(t0) and np.isfinite(t1) and t0 <= t1):
+        raise ValueError(f"speed_bound needs finite t0 <= t1 in seconds, got t0={t0!r}, t1={t1!r}")
+    return max(max_speed(t) for t in (t0, 0.5 * (t0 + t1), t1))

@@ -45,6 +45,8 @@ from collections import OrderedDict
 import numba
 import numpy as np
 
+from tsmsim.groundtruth import event_window_interval
+from tsmsim.render.base import speed_at_three_times
 from tsmsim.render.planar import _BORDER_CODES, _box_mean, _fold
 from tsmsim.scene.mesh import MeshScene, pose_matrix, pose_rate
 from tsmsim.scene.motion import ConstantTwist
@@ -778,10 +780,7 @@ class MeshRenderer:
         ValueError
             ``t0`` or ``t1`` is not finite, or ``t1 < t0``.
         """
-        t0, t1 = float(t0), float(t1)
-        if not (np.isfinite(t0) and np.isfinite(t1) and t0 <= t1):
-            raise ValueError(f"speed_bound needs finite t0 <= t1 in seconds, got t0={t0!r}, t1={t1!r}")
-        return max(self.max_speed(t) for t in (t0, 0.5 * (t0 + t1), t1))
+        return speed_at_three_times(self.max_speed, t0, t1)
 
     def event_flow_truth(self, t0: float, tau: float, dt: float, latest: np.ndarray | None = None, *,
                          render_interval: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -804,19 +803,8 @@ class MeshRenderer:
 
         Returns ``(displacement (H, W, 2) float32 px, mask (H, W) bool)``.
         """
-        if not (tau > 0 and dt > 0):
-            raise ValueError(f"tau and dt must be > 0 s, got tau={tau}, dt={dt}")
+        render_interval = event_window_interval(self, t0, tau, dt, latest, render_interval)
         h, w = self.shape
-        if latest is not None and np.shape(latest) != (h, w):
-            raise ValueError(f"latest must have the sensor shape {(h, w)}, got {np.shape(latest)}")
-        if render_interval is None:
-            from tsmsim.groundtruth import RENDER_INTERVAL_SAMPLES
-            from tsmsim.sensor.sampling import SamplingConfig, longest_step
-
-            render_interval = longest_step(self.max_speed, t0 - tau, t0 + dt, SamplingConfig(),
-                                           sample_period=(tau + dt) / (RENDER_INTERVAL_SAMPLES - 1))
-        if not render_interval >= 0:
-            raise ValueError(f"render_interval must be >= 0 s, got {render_interval!r}")
         t0, t1 = float(t0), float(t0 + dt)
         disp, mask = self.displacement(t0, t1)
         if latest is None or not np.isfinite(latest).any():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from tsmsim.render.base import speed_at_three_times
 from tsmsim.scene.scene import BORDER_MODES, Scene
 
 __all__ = ["PlanarRenderer", "render"]
@@ -383,10 +384,7 @@ class PlanarRenderer:
         ValueError
             ``t0`` or ``t1`` is not finite, or ``t1 < t0``.
         """
-        t0, t1 = float(t0), float(t1)
-        if not (np.isfinite(t0) and np.isfinite(t1) and t0 <= t1):
-            raise ValueError(f"speed_bound needs finite t0 <= t1 in seconds, got t0={t0!r}, t1={t1!r}")
-        return max(self.max_speed(t) for t in (t0, 0.5 * (t0 + t1), t1))
+        return speed_at_three_times(self.max_speed, t0, t1)
 
 
 def render(scene: Scene, t: float, supersampling: int = 1) -> np.ndarray:
