@@ -531,18 +531,12 @@ def _mesh_file(t: _Table, find: _Finder) -> msh.MeshFile:
 def _mesh_shape(t: _Table, find: _Finder) -> msh.MeshShape:
     kind = t.string("kind", choices=msh.SHAPE_KINDS)
     positive = {"low": 0.0, "low_open": True}
-    if kind == "box":
-        size = t.vector("size", 3)
+    if kind in ("box", "plane"):
+        size = t.vector("size", 3 if kind == "box" else 2)
         for i, v in enumerate(size):
             if not v > 0:
                 t.fail(f"{t._path('size')}[{i}]", "a side length > 0 m", v)
-        shape = msh.MeshShape("box", tuple(size))
-    elif kind == "plane":
-        size = t.vector("size", 2)
-        for i, v in enumerate(size):
-            if not v > 0:
-                t.fail(f"{t._path('size')}[{i}]", "a side length > 0 m", v)
-        shape = msh.MeshShape("plane", tuple(size))
+        shape = msh.MeshShape(kind, tuple(size))
     elif kind == "sphere":
         shape = msh.MeshShape("sphere", radius=float(t.number("radius", **positive)),
                               subdivisions=t.number("subdivisions", 3, integer=True, low=0, high=6))
