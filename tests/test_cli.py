@@ -141,6 +141,7 @@ def test_simulate_refuses_an_existing_output_before_simulating(tmp_path, monkeyp
     assert existing.read_bytes() == b"old"
 
 
+@pytest.mark.thorough
 def test_demo_owns_its_folder_and_runs_twice(tmp_path, capsys):
     out = tmp_path / "demo"
     args = ["demo", "--output-dir", str(out)]

@@ -76,12 +76,17 @@ def test_a_flow_sequence_runs_reconstruction_window_by_window(events_file, tmp_p
     np.testing.assert_array_equal(sequence.window(0).flow, first.flow.astype(np.float32))  # stored as float32
 
 
-def test_a_sequence_warm_starts_each_chain_and_gives_the_same_flows_on_any_number_of_workers(events_file):
+CHAIN_TIMES = [0.06 + 0.005 * i for i in range(10)]
+"""Two chains of WARM_CHAIN = 8 windows: 8 and 2."""
+
+
+def test_a_sequence_warm_starts_each_chain(events_file):
     """Windows of one chain start from the one before (the solver says so), the first of each chain cold;
-    each warm window equals its estimate_flow with the previous state; 1 and 2 workers agree bit for bit."""
+    each warm window equals its estimate_flow with the previous state."""
     from tsmsim.evaluation import WARM_CHAIN, estimate_sequence
 
-    times = [0.06 + 0.005 * i for i in range(WARM_CHAIN + 2)]  # two chains: 8 windows and 2
+    times = CHAIN_TIMES
+    assert len(times) == WARM_CHAIN + 2
     one = list(estimate_sequence(events_file, times, method="reconstruction", workers=1))
     assert [f.info["warm_start"] for f in one] == [i % WARM_CHAIN != 0 for i in range(len(times))]
     from tsmsim.io import read_events
@@ -93,7 +98,14 @@ def test_a_sequence_warm_starts_each_chain_and_gives_the_same_flows_on_any_numbe
                                "reconstruction", warm_start=state)
         np.testing.assert_array_equal(flow.flow, direct.flow)
         state = direct.state
-    two = list(estimate_sequence(events_file, times, method="reconstruction", workers=2))
+
+
+@pytest.mark.thorough
+def test_warm_started_chains_give_the_same_flows_on_any_number_of_workers(events_file):
+    from tsmsim.evaluation import estimate_sequence
+
+    one = list(estimate_sequence(events_file, CHAIN_TIMES, method="reconstruction", workers=1))
+    two = list(estimate_sequence(events_file, CHAIN_TIMES, method="reconstruction", workers=2))
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a.flow, b.flow)
         np.testing.assert_array_equal(a.intensity, b.intensity)

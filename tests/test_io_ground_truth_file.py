@@ -93,6 +93,7 @@ print(json.dumps(dict(
 """
 
 
+@pytest.mark.thorough
 @pytest.mark.skipif(sys.platform == "win32", reason="resource.getrusage is POSIX")
 def test_a_long_recording_is_summarised_in_bounded_memory_and_time(tmp_path):
     # 60 s of 640 x 480 at 100 Hz in the thorough profile: 6,000 + 6,000 maps, 16 GB if read whole.
