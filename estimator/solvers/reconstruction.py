@@ -298,6 +298,14 @@ def _rows(k, h, w):
             np.empty((k, h, w)), np.empty((k, h, w)))
 
 
+def _huber_sum(v: np.ndarray, eps: float) -> float:
+    """Sum of :func:`~estimator.solvers._reconstruction_kernels.huber` over ``v``, vectorised."""
+    a = np.abs(v)
+    if eps <= 0.0:
+        return float(a.sum())
+    return float(np.where(a <= eps, a * a / (2.0 * eps), a - 0.5 * eps).sum())
+
+
 def linearised_gap(prob: _Problem, L, u, L_ref, u_ref, duals: _Duals) -> tuple[float, float]:
     """Primal and dual objectives of the current warp's convex problem at ``(L, u)`` and the duals.
 
@@ -307,8 +315,7 @@ def linearised_gap(prob: _Problem, L, u, L_ref, u_ref, duals: _Duals) -> tuple[f
     k, h, w, _ = u.shape
     du, dl, tu, tl, bc = _rows(k, h, w)
     kern.apply_a(L, u, lin["bi"], lin["bj"], lin["bfx"], lin["bfy"], lin["gx"], lin["gy"], du, dl, tu, tl, bc)
-    huber = np.vectorize(lambda v, e: kern.huber(v, e))
-    primal = (p.lambda_flow_tv * huber(du, p.eps_flow).sum() + p.lambda_intensity_tv * huber(dl, p.eps_intensity).sum()
+    primal = (p.lambda_flow_tv * _huber_sum(du, p.eps_flow) + p.lambda_intensity_tv * _huber_sum(dl, p.eps_intensity)
               + p.lambda_flow_time * np.abs(tu).sum()
               + p.lambda_events * np.maximum(0.0, np.abs(tl - prob.centre) - prob.width).sum()
               + p.lambda_intensity_time * np.abs(tl).sum() + p.lambda_bc * np.abs(bc + lin["offset"]).sum()
